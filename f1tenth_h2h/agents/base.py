@@ -1,0 +1,149 @@
+"""The driving protocol every agent follows, action checks, and a fault-catching wrapper.
+
+An agent is anything with ``reset(seed=None)`` and ``act(obs) -> (steer, speed)``
+(see :mod:`f1tenth_h2h.agents.observation` for ``obs``). It may add a batched path,
+``act_batch(obs_batch) -> (K, 2)``, and set ``batched = True``. Actions are
+``(steer [rad], speed [m/s])`` within ``±STEER_LIMIT`` and ``[SPEED_MIN, SPEED_MAX]``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from f1tenth_h2h.errors import AgentError
+
+STEER_LIMIT = 0.4189
+"""Steering-angle limit exposed to agents, rad (SPEC §1 "Action limits")."""
+SPEED_MIN = -5.0
+"""Lowest speed command, m/s."""
+SPEED_MAX = 17.9
+"""Highest speed command, m/s (the real car's top speed)."""
+ACTION_LOW = np.array([-STEER_LIMIT, SPEED_MIN])
+ACTION_HIGH = np.array([STEER_LIMIT, SPEED_MAX])
+
+_NAMES = ("steer", "speed")
+_TOLERANCE = 1e-5  # float32 rounding of the limits (np.float32(0.4189) > 0.4189) is not a fault
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """Something that drives one car: ``reset`` once per episode, then ``act`` every step."""
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode (clear recurrent state, reseed any randomness)."""
+
+    def act(self, obs: dict) -> tuple[float, float] | np.ndarray:
+        """Return ``(steer [rad], speed [m/s])`` for one per-car observation dict."""
+
+
+def agent_name(agent: Any) -> str:
+    """A short human name for an agent (its ``name`` attribute, else its class name)."""
+    name = getattr(agent, "name", None)
+    return name if isinstance(name, str) and name else type(agent).__name__
+
+
+def act_batch(agent: Agent, obs_batch: dict) -> np.ndarray:
+    """``(K, 2)`` actions for a batched observation dict, via the agent's batched path or a loop."""
+    if getattr(agent, "batched", False) and hasattr(agent, "act_batch"):
+        return np.asarray(agent.act_batch(obs_batch), dtype=np.float64)
+    k = len(obs_batch["scan"])
+    rows = [agent.act({key: value[i] for key, value in obs_batch.items()}) for i in range(k)]
+    return np.asarray(rows, dtype=np.float64).reshape(k, 2)
+
+
+def _check(action: Any, source: str) -> tuple[np.ndarray | None, str | None]:
+    """The action as float64 ``(2,)`` and ``None``, or ``None`` and what is wrong with it."""
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None, f"{source} returned {action!r}, which is not a numeric (steer, speed) pair"
+    if arr.shape != (2,):
+        return None, f"{source} returned an action of shape {arr.shape}; expected (2,) = (steer, speed)"
+    for i, name in enumerate(_NAMES):
+        if not math.isfinite(arr[i]):
+            return None, f"{source} returned {name}={arr[i]} (not finite)"
+    for i, name in enumerate(_NAMES):
+        lo, hi = ACTION_LOW[i], ACTION_HIGH[i]
+        if not lo - _TOLERANCE <= arr[i] <= hi + _TOLERANCE:
+            return None, f"{source} returned {name}={arr[i]:.6g}, outside the allowed range [{lo}, {hi}]"
+    return np.clip(arr, ACTION_LOW, ACTION_HIGH), None
+
+
+def validate_action(action: Any, *, source: str = "agent") -> np.ndarray:
+    """Check one action and return it as float64 ``(2,)`` (clipped by at most float rounding).
+
+    Raises:
+        AgentError: naming ``source`` and the problem: not a numeric pair, wrong
+            shape, NaN/inf, or which element is out of range (value and range).
+    """
+    arr, problem = _check(action, source)
+    if problem is not None:
+        raise AgentError(problem)
+    return arr
+
+
+def clip_action(action: Any) -> np.ndarray:
+    """Clip an action (or ``(K, 2)`` actions) into the limits; NaN becomes 0 (no raise)."""
+    arr = np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0)
+    return np.clip(arr, ACTION_LOW, ACTION_HIGH)
+
+
+class SafeAgent:
+    """Runs an agent so that its failures become a fault description instead of a crash.
+
+    Used by the envs and evaluation for opponents: a fault ends that episode as
+    ``opponent_fault`` while the run goes on. On a fault the returned action is
+    ``FALLBACK`` (straight, stop).
+
+    Args:
+        agent: any :class:`Agent`.
+        role: who the agent is, used in fault messages (``"opponent"``).
+    """
+
+    FALLBACK = np.array([0.0, 0.0])
+
+    def __init__(self, agent: Agent, role: str = "opponent") -> None:
+        self.agent = agent
+        self.source = f"{role} agent {agent_name(agent)}"
+
+    def reset(self, seed: int | None = None) -> str | None:
+        """Reset the wrapped agent; return a fault description if it raised."""
+        try:
+            self.agent.reset(seed=seed)
+        except Exception as err:  # noqa: BLE001 - any agent failure is a fault, by design
+            return f"{self.source} raised {type(err).__name__} in reset: {err}"
+        return None
+
+    def act(self, obs: dict) -> tuple[np.ndarray, str | None]:
+        """``(action (2,), fault)``; ``fault`` is ``None`` when the agent behaved."""
+        try:
+            raw = self.agent.act(obs)
+        except Exception as err:  # noqa: BLE001
+            return self.FALLBACK.copy(), f"{self.source} raised {type(err).__name__}: {err}"
+        arr, problem = _check(raw, self.source)
+        if problem is not None:
+            return self.FALLBACK.copy(), problem
+        return arr, None
+
+    def act_batch(self, obs_batch: dict) -> tuple[np.ndarray, list[str | None]]:
+        """``(actions (K, 2), faults (K,))``; an exception in a batched call faults every world."""
+        k = len(obs_batch["scan"])
+        if not (getattr(self.agent, "batched", False) and hasattr(self.agent, "act_batch")):
+            pairs = [self.act({key: value[i] for key, value in obs_batch.items()}) for i in range(k)]
+            return np.array([a for a, _ in pairs]).reshape(k, 2), [f for _, f in pairs]
+        actions = np.tile(self.FALLBACK, (k, 1))
+        try:
+            raw = np.asarray(self.agent.act_batch(obs_batch), dtype=np.float64)
+        except Exception as err:  # noqa: BLE001
+            return actions, [f"{self.source} raised {type(err).__name__}: {err}"] * k
+        if raw.shape != (k, 2):
+            return actions, [f"{self.source} returned batched actions of shape {raw.shape}; expected ({k}, 2)"] * k
+        faults: list[str | None] = []
+        for i in range(k):
+            arr, problem = _check(raw[i], self.source)
+            faults.append(problem)
+            if arr is not None:
+                actions[i] = arr
+        return actions, faults

@@ -1,0 +1,267 @@
+"""Drive with a trained policy file: an SB3 model zip, a TorchScript module, or an ONNX graph.
+
+Policy input conventions (``K`` = batch of worlds):
+
+* **Flat vector** (TorchScript, ONNX, and SB3 models with a 1-D ``Box`` observation
+  space): :func:`~f1tenth_h2h.agents.observation.obs_to_vector`, i.e. ``n_beams``
+  ranges in metres (default 180 = every 8th of 1440) then the own speed in m/s,
+  float32 ``(K, n_beams + 1)``. ``n_beams`` is taken from the SB3 observation space,
+  else a TorchScript module's integer attribute ``n_beams``, else the ONNX input
+  width, else the ``n_beams`` argument (default 180).
+* **SB3 with a ``Dict`` observation space**: the observation dict's keys named by the
+  space, reshaped to the space's shapes.
+* **Output**: ``(K, 2)`` = ``(steer [rad], speed [m/s])`` in physical units.
+
+TorchScript modules: ``forward(obs) -> action`` (stateless), or recurrent
+``forward(obs, h: Optional[Tensor]) -> Tuple[action, h]`` where ``h = None`` means
+the zero initial state; a module may instead export ``initial_state(batch: int)``,
+used to make the first ``h``. ONNX graphs: one input (``obs``) or two (``obs``, ``h``;
+the state starts at zeros of the input's declared shape, symbolic dims set to ``K``)
+and the same outputs. SB3: ``PPO`` by default, ``sb3_contrib.RecurrentPPO`` for
+recurrent policies (its LSTM state is kept and ``episode_start`` set after ``reset``).
+
+torch, stable-baselines3 and onnxruntime are imported only when a file is loaded.
+"""
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from f1tenth_h2h.agents.observation import VECTOR_BEAMS, obs_to_vector
+from f1tenth_h2h.errors import AgentError
+
+_LOADERS: dict[str, Callable[..., Any]] = {}
+
+
+def register_policy_loader(suffix: str, loader: Callable[..., Any]) -> None:
+    """Let ``LearnedAgent`` open files ending in ``suffix`` (e.g. this project's ``.pt`` checkpoints).
+
+    ``loader(path, device=..., deterministic=...)`` returns a runner with
+    ``reset()`` and ``act(obs_batch) -> (K, 2)``. Registered loaders win over built-ins.
+    """
+    _LOADERS[suffix.lower()] = loader
+
+
+def _need(module: str, what: str, extra: str) -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as err:
+        raise AgentError(f"{what} needs {module!r}, which is not installed; "
+                         f"pip install {extra} (or f1tenth_h2h[{'onnx' if 'onnx' in extra else 'train'}])") from err
+
+
+class _SB3Runner:
+    """An SB3 (or sb3-contrib) model; keeps the recurrent state of the last batch size."""
+
+    def __init__(self, path: Path, device: str = "cpu", deterministic: bool = True, algo: Any = None, **_: Any):
+        _need("stable_baselines3", f"loading SB3 model {path}", "stable-baselines3 sb3-contrib")
+        cls = _algo_class(path, algo)
+        try:
+            self.model = cls.load(str(path), device=device)
+        except Exception as err:
+            raise AgentError(f"cannot load SB3 model {path} with {cls.__name__}: {err} "
+                             "(pass algo='SAC', 'TD3', … if it is another algorithm)") from err
+        self.deterministic = deterministic
+        self.recurrent = _is_recurrent(type(self.model.policy))
+        space = self.model.observation_space
+        self._keys = list(space.spaces) if hasattr(space, "spaces") else None
+        if self._keys is None and len(space.shape) != 1:
+            raise AgentError(f"SB3 model {path}: observation space {space} is neither a flat Box nor a Dict")
+        self.reset()
+
+    def reset(self) -> None:
+        self._state = None
+        self._start: np.ndarray | None = None
+
+    def _inputs(self, obs: dict) -> Any:
+        space = self.model.observation_space
+        if self._keys is None:
+            return obs_to_vector(obs, space.shape[0] - 1)
+        k = len(obs["scan"])
+        try:
+            return {key: np.asarray(obs[key], dtype=np.float32).reshape((k,) + space[key].shape) for key in self._keys}
+        except KeyError as err:
+            raise AgentError(f"SB3 model wants observation key {err.args[0]!r}; the env gives {sorted(obs)}") from err
+
+    def act(self, obs: dict) -> np.ndarray:
+        x = self._inputs(obs)
+        if not self.recurrent:
+            action, _ = self.model.predict(x, deterministic=self.deterministic)
+            return np.asarray(action, dtype=np.float64).reshape(-1, 2)
+        k = len(obs["scan"])
+        if self._start is None or len(self._start) != k:
+            self._state, self._start = None, np.ones(k, dtype=bool)
+        action, self._state = self.model.predict(
+            x, state=self._state, episode_start=self._start, deterministic=self.deterministic
+        )
+        self._start = np.zeros(k, dtype=bool)
+        return np.asarray(action, dtype=np.float64).reshape(-1, 2)
+
+
+def _is_recurrent(policy_class: Any) -> bool:
+    try:
+        from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+    except ImportError:
+        return False
+    return isinstance(policy_class, type) and issubclass(policy_class, RecurrentActorCriticPolicy)
+
+
+def _algo_class(path: Path, algo: Any) -> type:
+    """The algorithm class to load ``path`` with: ``algo`` if given, else from its policy class."""
+    import stable_baselines3 as sb3
+
+    if isinstance(algo, type):
+        return algo
+    if isinstance(algo, str):
+        cls = getattr(sb3, algo, None)
+        if cls is None:
+            cls = getattr(_need("sb3_contrib", f"SB3 algorithm {algo!r}", "sb3-contrib"), algo, None)
+        if not isinstance(cls, type):
+            raise AgentError(f"unknown SB3 algorithm {algo!r}")
+        return cls
+    from stable_baselines3.common.save_util import json_to_data
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as err:
+        raise AgentError(f"{path} is not an SB3 model zip: {err}") from err
+    policy_class = json_to_data(json.dumps({"policy_class": data.get("policy_class")})).get("policy_class")
+    if _is_recurrent(policy_class):
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    if isinstance(policy_class, type) and issubclass(policy_class, SACPolicy):
+        return sb3.SAC
+    if isinstance(policy_class, type) and issubclass(policy_class, TD3Policy):
+        return sb3.TD3
+    return sb3.PPO
+
+
+class _TorchScriptRunner:
+    """A TorchScript module on the flat vector; optionally recurrent (see module docstring)."""
+
+    def __init__(self, path: Path, device: str = "cpu", n_beams: int | None = None, **_: Any):
+        torch = _need("torch", f"loading TorchScript model {path}", "torch")
+        try:
+            self.module = torch.jit.load(str(path), map_location=device)
+        except Exception as err:
+            raise AgentError(f"cannot load {path} as TorchScript (torch.jit.load): {err}") from err
+        self.module.eval()
+        self.torch, self.device = torch, device
+        n_args = len(self.module.forward.schema.arguments) - 1  # minus self
+        if n_args not in (1, 2):
+            raise AgentError(f"TorchScript model {path}: forward takes {n_args} inputs; expected (obs) or (obs, h)")
+        self.recurrent = n_args == 2
+        self.n_beams = n_beams or int(getattr(self.module, "n_beams", VECTOR_BEAMS))
+        self.reset()
+
+    def reset(self) -> None:
+        self._h: Any = None
+        self._k: int | None = None
+
+    def act(self, obs: dict) -> np.ndarray:
+        torch = self.torch
+        x = torch.as_tensor(obs_to_vector(obs, self.n_beams), device=self.device)
+        with torch.inference_mode():
+            if not self.recurrent:
+                out = self.module(x)
+            else:
+                if self._k != len(x):
+                    self._k = len(x)
+                    self._h = self.module.initial_state(len(x)) if hasattr(self.module, "initial_state") else None
+                out, self._h = self.module(x, self._h)
+        return out.detach().cpu().numpy().astype(np.float64).reshape(-1, 2)
+
+
+class _OnnxRunner:
+    """An ONNX graph run with onnxruntime on the flat vector."""
+
+    def __init__(self, path: Path, n_beams: int | None = None, **_: Any):
+        ort = _need("onnxruntime", f"loading ONNX model {path}", "onnxruntime")
+        try:
+            self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        except Exception as err:
+            raise AgentError(f"cannot load ONNX model {path}: {err}") from err
+        self.inputs = self.session.get_inputs()
+        if len(self.inputs) not in (1, 2):
+            raise AgentError(f"ONNX model {path} has {len(self.inputs)} inputs; expected (obs) or (obs, h)")
+        width = self.inputs[0].shape[-1]
+        self.n_beams = n_beams or (width - 1 if isinstance(width, int) else VECTOR_BEAMS)
+        self.reset()
+
+    def reset(self) -> None:
+        self._h: np.ndarray | None = None
+        self._k: int | None = None
+
+    def act(self, obs: dict) -> np.ndarray:
+        x = obs_to_vector(obs, self.n_beams)
+        feed = {self.inputs[0].name: x}
+        if len(self.inputs) == 2:
+            k = len(x)
+            if self._k != k:
+                self._k = k
+                shape = [d if isinstance(d, int) else k for d in self.inputs[1].shape]
+                self._h = np.zeros(shape, dtype=np.float32)
+            feed[self.inputs[1].name] = self._h
+        outputs = self.session.run(None, feed)
+        if len(self.inputs) == 2:
+            self._h = outputs[1]
+        return np.asarray(outputs[0], dtype=np.float64).reshape(-1, 2)
+
+
+_BUILTIN = {".zip": _SB3Runner, ".onnx": _OnnxRunner}
+_TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".jit", ".torchscript")
+
+
+class LearnedAgent:
+    """An agent driven by a trained policy file (see the module docstring for conventions).
+
+    Args:
+        path: ``.zip`` (SB3), ``.onnx``, or a TorchScript file (``.pt``, ``.ts``, ``.jit``, …).
+        device: torch device for SB3/TorchScript.
+        deterministic: SB3 only: the distribution's mode instead of a sample.
+        algo: SB3 only: algorithm name or class when it is not PPO/RecurrentPPO/SAC/TD3.
+        n_beams: override the number of beams in the flat vector.
+    """
+
+    batched = True
+
+    def __init__(self, path: str | Path, *, device: str = "cpu", deterministic: bool = True,
+                 algo: Any = None, n_beams: int | None = None) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise AgentError(f"LearnedAgent: policy file {self.path} does not exist")
+        suffix = self.path.suffix.lower()
+        self.name = f"LearnedAgent({self.path.name})"
+        kwargs = dict(device=device, deterministic=deterministic, algo=algo, n_beams=n_beams)
+        if suffix in _LOADERS:
+            self.runner = _LOADERS[suffix](self.path, **kwargs)
+        elif suffix in _BUILTIN:
+            self.runner = _BUILTIN[suffix](self.path, **kwargs)
+        elif suffix in _TORCHSCRIPT_SUFFIXES:
+            self.runner = _TorchScriptRunner(self.path, **kwargs)
+        else:
+            known = sorted({*_LOADERS, *_BUILTIN, *_TORCHSCRIPT_SUFFIXES})
+            raise AgentError(f"LearnedAgent: cannot tell the format of {self.path}; known suffixes: {', '.join(known)}")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Clear the recurrent state (the next step is an episode start)."""
+        self.runner.reset()
+
+    def act_batch(self, obs: dict) -> np.ndarray:
+        """``(K, 2)`` actions for a batched observation; state is kept per world between calls."""
+        return self.runner.act(obs)
+
+    def act(self, obs: dict) -> np.ndarray:
+        """``(steer, speed)`` for one car."""
+        return self.runner.act({key: np.asarray(value)[None] for key, value in obs.items()})[0]

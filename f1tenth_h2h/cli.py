@@ -1,0 +1,132 @@
+"""The ``f1tenth-h2h`` command line: tracks, benchmarks, scenario sets, a demo race."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from f1tenth_h2h.errors import F1TenthH2HError
+
+
+def _tracks_list(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.track.lookup import list_tracks
+
+    for name in list_tracks():
+        print(name)
+    print("procedural:<seed>   (generated offline from any integer seed)")
+    return 0
+
+
+def _tracks_show(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.track.lookup import load_track
+
+    track = load_track(args.name)
+    occ = track.occupancy
+    print(f"track       {track.name}")
+    print(f"source      {track.source}")
+    print(f"length      {track.length:.2f} m")
+    wl, wr = track.width_left, track.width_right
+    print(f"width       {float((wl + wr).min()):.2f} .. {float((wl + wr).max()):.2f} m")
+    print(f"map         {occ.occupied.shape[1]} x {occ.occupied.shape[0]} cells at {occ.resolution} m")
+    print(f"walls       {len(track.walls)} segments")
+    for name, line in track.reference_lines().items():
+        print(f"line {name:<7} lap {line.lap_time:6.2f} s, mean speed {line.curve.length / line.lap_time:4.2f} m/s")
+    if args.png:
+        from PIL import Image
+
+        from f1tenth_h2h.envs.rendering import Renderer
+
+        Image.fromarray(Renderer(track).draw(_start_state(track))).save(args.png)
+        print(f"wrote {args.png}")
+    return 0
+
+
+def _start_state(track):
+    import numpy as np
+
+    state = np.zeros((2, 7))
+    for car, s in enumerate((0.0, 3.0)):
+        state[car, :2] = track.centerline.position(s)
+        state[car, 4] = track.centerline.heading_at(s)
+    return state
+
+
+def _tracks_download(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.track.lookup import download_tracks
+
+    path = download_tracks(dest=Path(args.dest) if args.dest else None, url=args.url, sha256=args.sha256)
+    print(f"tracks in {path}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.sim.benchmark import run_benchmark
+
+    run_benchmark(track=args.track, worlds=args.worlds, seconds=args.seconds)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.evaluation.demo import demo_race
+
+    path = demo_race(track=args.track, out=args.out, seconds=args.seconds, seed=args.seed)
+    print(f"wrote {path}")
+    return 0
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.scenarios.standard_sets import make_standard_sets
+
+    for path in make_standard_sets(args.tracks, Path(args.out)):
+        print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="f1tenth-h2h", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    tracks = sub.add_parser("tracks", help="list, inspect or download tracks")
+    tsub = tracks.add_subparsers(dest="tracks_command", required=True)
+    tsub.add_parser("list", help="tracks available without a download").set_defaults(func=_tracks_list)
+    show = tsub.add_parser("show", help="facts about one track (length, width, lines, lap times)")
+    show.add_argument("name", help='a track name, folder, or "procedural:<seed>"')
+    show.add_argument("--png", help="also draw the track into this PNG file")
+    show.set_defaults(func=_tracks_show)
+    dl = tsub.add_parser("download", help="download the public f1tenth_racetracks archive into the cache")
+    dl.add_argument("--dest", help="folder to unpack into (default: the per-user cache)")
+    dl.add_argument("--url", help="archive URL (default: the pinned commit)")
+    dl.add_argument("--sha256", help="expected sha256 of the archive")
+    dl.set_defaults(func=_tracks_download)
+
+    bench = sub.add_parser("bench", help="print simulator throughput (two-car steps/s)")
+    bench.add_argument("--track", default="procedural:0")
+    bench.add_argument("--worlds", type=int, nargs="+", default=[1, 16, 256])
+    bench.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
+    bench.set_defaults(func=_bench)
+
+    demo = sub.add_parser("demo", help="race two Pure Pursuit cars and write a GIF")
+    demo.add_argument("--track", default="procedural:7")
+    demo.add_argument("--out", default="demo.gif")
+    demo.add_argument("--seconds", type=float, default=8.0)
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_demo)
+
+    sc = sub.add_parser("scenarios", help="write the standard scenario sets for tracks")
+    sc.add_argument("tracks", nargs="+", help="track names")
+    sc.add_argument("--out", default="scenario_sets")
+    sc.set_defaults(func=_scenarios)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except F1TenthH2HError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""Head-to-head worlds: the batched engine behind the ParallelEnv, the gymnasium env
+and the VecEnv.
+
+It owns one `Simulator` (N worlds × 2 cars), places the cars from scenarios, tracks
+each car's Frenet position and its unwrapped progress along the centerline, and turns
+simulator output into rewards, terminations, truncations and episode outcomes. The
+three env classes only translate this to their APIs, so they cannot disagree.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from f1tenth_h2h.envs.observations import full_observations
+from f1tenth_h2h.envs.outcomes import episode_outcome
+from f1tenth_h2h.envs.rewards import RewardConfig
+from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.sim import dynamics
+from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, SimConfig, Simulator
+
+EGO, OPPONENT = 0, 1
+FRENET_WINDOW = 6.0
+"""Metres searched around the last known arc length when tracking a car's Frenet s."""
+
+
+def start_poses(track, scenario) -> np.ndarray:
+    """``(2, 3)`` start poses ``(x, y, yaw)`` of ego and opponent for a scenario.
+
+    The ego starts on its reference line (``scenario.ego_line``) level with centerline
+    arc length ``s0``; the opponent ``delta_s0`` further along on line ``r_opp``.
+    Each car faces along its line.
+    """
+    if scenario.track != track.name:
+        raise ScenarioError(
+            f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
+            f"but this env runs on {track.name!r}"
+        )
+    center = track.centerline
+    poses = np.zeros((N_CARS, 3))
+    for car, (s, line_name) in enumerate(
+        ((scenario.s0, scenario.ego_line), (scenario.s0 + scenario.delta_s0, scenario.r_opp))
+    ):
+        line = track.reference_line(line_name).curve
+        s_line, _ = line.project(center.position(center.wrap(s)))
+        poses[car, :2] = line.position(s_line)
+        poses[car, 2] = line.heading_at(s_line)
+    return poses
+
+
+@dataclass
+class EpisodeStats:
+    """Running per-world bookkeeping for outcomes (arrays over worlds)."""
+
+    s: np.ndarray  # (N, 2) current centerline arc length
+    progress: np.ndarray  # (N, 2) metres driven along the centerline since the start
+    speed_sum: np.ndarray  # (N, 2) sum of speeds, for the mean
+    steps: np.ndarray  # (N,) control steps since the reset
+    max_steps: np.ndarray  # (N,) scenario duration in control steps
+    delta_s0: np.ndarray  # (N,) initial gap
+
+
+class HeadToHeadWorlds:
+    """N head-to-head worlds on one track, each running its own scenario.
+
+    Args:
+        track: a `f1tenth_h2h.track.Track`.
+        n_worlds: number of worlds.
+        sim_config: simulator rates and options.
+        params: vehicle parameters (see `Simulator`).
+        reward: reward coefficients.
+        seed: seeds the simulator's noise.
+    """
+
+    def __init__(
+        self,
+        track,
+        n_worlds: int = 1,
+        *,
+        sim_config: SimConfig | None = None,
+        params=None,
+        reward: RewardConfig | None = None,
+        seed: int | None = None,
+    ) -> None:
+        self.track = track
+        self.n_worlds = n_worlds
+        self.sim = Simulator.from_track(track, n_worlds, config=sim_config, params=params, seed=seed)
+        self.reward = reward or RewardConfig()
+        self.scenarios: list[Any] = [None] * n_worlds
+        z2 = np.zeros((n_worlds, N_CARS))
+        self.stats = EpisodeStats(
+            z2.copy(), z2.copy(), z2.copy(), np.zeros(n_worlds, int), np.ones(n_worlds, int), np.zeros(n_worlds)
+        )
+        self._frenet = np.zeros((n_worlds, N_CARS, 2))
+        self._start_cache: dict[Any, np.ndarray] = {}
+
+    @property
+    def config(self) -> SimConfig:
+        return self.sim.config
+
+    # ---------------------------------------------------------------- reset
+    def reset_worlds(self, worlds, scenarios, seed: int | None = None) -> dict[str, np.ndarray]:
+        """Start the given scenarios in the given worlds; returns all worlds' observations."""
+        worlds = np.asarray(worlds, dtype=np.intp).ravel()
+        if len(worlds) != len(scenarios):
+            raise ValueError(f"{len(worlds)} worlds but {len(scenarios)} scenarios")
+        poses = np.stack([self._start_poses(sc) for sc in scenarios])
+        speeds = np.array([[sc.ego_speed0, sc.opp_speed0] for sc in scenarios], dtype=float)
+        self.sim.reset(poses, speeds, worlds=worlds, seed=seed)
+        st = self.stats
+        for w, sc in zip(worlds, scenarios):
+            self.scenarios[w] = sc
+            st.max_steps[w] = max(1, int(round(sc.duration / self.config.control_dt)))
+            st.delta_s0[w] = sc.delta_s0
+        st.progress[worlds] = 0.0
+        st.speed_sum[worlds] = 0.0
+        st.steps[worlds] = 0
+        xy = self.sim.state[worlds][..., [dynamics.X, dynamics.Y]]
+        s, d = self.track.centerline.project(xy)
+        st.s[worlds] = s
+        self._frenet[worlds, :, 0] = s
+        self._frenet[worlds, :, 1] = d
+        return self.observations()
+
+    def _start_poses(self, scenario) -> np.ndarray:
+        key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
+        if key not in self._start_cache:
+            self._start_cache[key] = start_poses(self.track, scenario)
+        return self._start_cache[key]
+
+    def observations(self) -> dict[str, np.ndarray]:
+        """Full observations of every car, arrays with leading shape ``(N, 2)``."""
+        return full_observations(self.sim.state, self.sim.scan(), self._frenet)
+
+    # ----------------------------------------------------------------- step
+    def step(self, actions: np.ndarray, faults: list[str | None] | None = None):
+        """Advance all worlds one control step.
+
+        Args:
+            actions: ``(N, 2, 2)`` commands.
+            faults: per world, a description of an opponent fault this step (that
+                world's episode ends as ``opponent_fault``), or ``None``.
+
+        Returns:
+            ``(obs, rewards (N, 2), terminated (N,), truncated (N,), outcomes)`` where
+            ``outcomes[w]`` is the episode-outcome dict for worlds whose episode ended
+            this step and ``None`` elsewhere.
+        """
+        res = self.sim.step(actions)
+        st = self.stats
+        xy = res.state[..., [dynamics.X, dynamics.Y]]
+        s, d = self.track.centerline.project(xy, s_hint=st.s, window=FRENET_WINDOW)
+        gained = self.track.centerline.progress(st.s, s)
+        st.s[:] = s
+        self._frenet[..., 0] = s
+        self._frenet[..., 1] = d
+        st.progress += gained
+        st.speed_sum += res.state[..., dynamics.V]
+        st.steps += 1
+        collided = res.collision != NO_COLLISION
+        rewards = self.reward(gained, collided)
+        fault = np.array([f is not None for f in faults]) if faults else np.zeros(self.n_worlds, bool)
+        terminated = collided.any(axis=1) | fault
+        truncated = (st.steps >= st.max_steps) & ~terminated
+        outcomes: list[dict | None] = [None] * self.n_worlds
+        for w in np.flatnonzero(terminated | truncated):
+            outcomes[w] = self.outcome(w, fault=faults[w] if faults else None)
+        return self.observations(), rewards, terminated, truncated, outcomes
+
+    def outcome(self, w: int, fault: str | None = None) -> dict[str, Any]:
+        """The outcome record of world ``w`` as it stands now."""
+        st = self.stats
+        code = self.sim._collision[w]
+        gap = float(st.progress[w, EGO] - st.delta_s0[w] - st.progress[w, OPPONENT])
+        n = max(int(st.steps[w]), 1)
+        out = episode_outcome(
+            gap=gap,
+            collision_kinds=(COLLISION_KINDS[int(code[0])], COLLISION_KINDS[int(code[1])]),
+            opponent_fault=fault,
+        )
+        sc = self.scenarios[w]
+        out.update(
+            scenario_id=getattr(sc, "scenario_id", ""),
+            gap=gap,
+            progress=float(st.progress[w, EGO]),
+            opponent_progress=float(st.progress[w, OPPONENT]),
+            mean_speed=float(st.speed_sum[w, EGO] / n),
+            opponent_mean_speed=float(st.speed_sum[w, OPPONENT] / n),
+            peak_lat_acc=float(self.sim.peak_lat_acc[w, EGO]),
+            time=float(st.steps[w] * self.config.control_dt),
+            steps=int(st.steps[w]),
+        )
+        return out

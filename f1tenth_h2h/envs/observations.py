@@ -1,0 +1,107 @@
+"""Per-car observations and their spaces: the one place their layout is defined.
+
+Agents and policies read observations through these helpers, so the dict layout and
+the flat End2Race view cannot drift apart between the env and the driving code.
+"""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from f1tenth_h2h.sim.simulator import SPEED_LIMITS, STEER_LIMIT
+
+OBS_KEYS = ("scan", "speed", "pose", "velocity", "yaw_rate", "steer", "frenet")
+"""Keys of a full observation; see `observation_space` for shapes and units."""
+
+VIEWS = ("full", "end2race")
+
+
+def action_space() -> spaces.Box:
+    """``(steer [rad], speed [m/s])`` with the limits exposed to agents."""
+    return spaces.Box(
+        low=np.array([-STEER_LIMIT, SPEED_LIMITS[0]], dtype=np.float32),
+        high=np.array([STEER_LIMIT, SPEED_LIMITS[1]], dtype=np.float32),
+        dtype=np.float32,
+    )
+
+
+def observation_space(n_beams: int, range_max: float, track_length: float, view: str = "full") -> spaces.Space:
+    """The space of one car's observation.
+
+    ``full`` (a Dict):
+
+    ==========  =====  =========================================  =====
+    key         shape  meaning                                    unit
+    ==========  =====  =========================================  =====
+    scan        (B,)   LiDAR ranges, beam layout as the simulator  m
+    speed       (1,)   longitudinal speed                          m/s
+    pose        (3,)   x, y, yaw in the map frame                  m, rad
+    velocity    (2,)   world-frame vx, vy of the centre of gravity m/s
+    yaw_rate    (1,)   yaw rate                                    rad/s
+    steer       (1,)   current steering angle                      rad
+    frenet      (2,)   s along the centerline, d (left positive)   m
+    ==========  =====  =========================================  =====
+
+    ``end2race`` (a Box): ``scan`` followed by ``speed``, ``(B + 1,)`` float32 — the
+    End2Race policy input (B = 180 with ``beam_stride=8``).
+    """
+    if view not in VIEWS:
+        raise ValueError(f"unknown observation view {view!r}; expected one of {VIEWS}")
+    f32 = np.float32
+    scan = spaces.Box(0.0, range_max, (n_beams,), f32)
+    if view == "end2race":
+        low = np.zeros(n_beams + 1, f32)
+        high = np.full(n_beams + 1, range_max, f32)
+        low[-1], high[-1] = -20.0, 20.0
+        return spaces.Box(low, high, dtype=f32)
+    inf = np.inf
+    return spaces.Dict(
+        {
+            "scan": scan,
+            "speed": spaces.Box(-20.0, 20.0, (1,), f32),
+            "pose": spaces.Box(-inf, inf, (3,), f32),
+            "velocity": spaces.Box(-inf, inf, (2,), f32),
+            "yaw_rate": spaces.Box(-inf, inf, (1,), f32),
+            "steer": spaces.Box(-STEER_LIMIT, STEER_LIMIT, (1,), f32),
+            "frenet": spaces.Box(np.array([0.0, -inf], f32), np.array([track_length, inf], f32), dtype=f32),
+        }
+    )
+
+
+def full_observations(state: np.ndarray, scans: np.ndarray, frenet: np.ndarray) -> dict[str, np.ndarray]:
+    """Batched full observations, every array with leading shape ``(N, 2)``.
+
+    Args:
+        state: ``(N, 2, 7)`` simulator states.
+        scans: ``(N, 2, B)`` float32 ranges.
+        frenet: ``(N, 2, 2)`` ``(s, d)`` on the centerline.
+    """
+    from f1tenth_h2h.sim import dynamics as d
+
+    v, yaw, beta = state[..., d.V], state[..., d.YAW], state[..., d.BETA]
+    f32 = np.float32
+    return {
+        "scan": scans.astype(f32, copy=True),
+        "speed": v[..., None].astype(f32),
+        "pose": state[..., [d.X, d.Y, d.YAW]].astype(f32),
+        "velocity": np.stack([v * np.cos(yaw + beta), v * np.sin(yaw + beta)], axis=-1).astype(f32),
+        "yaw_rate": state[..., d.YAW_RATE, None].astype(f32),
+        "steer": np.clip(state[..., d.DELTA, None], -STEER_LIMIT, STEER_LIMIT).astype(f32),
+        "frenet": frenet.astype(f32),
+    }
+
+
+def flat_observation(obs: dict[str, np.ndarray], beam_stride: int = 1) -> np.ndarray:
+    """The End2Race input: every ``beam_stride``-th beam followed by own speed.
+
+    Works on one car (``scan`` shape ``(B,)``) or a batch (``(..., B)``); returns
+    float32 ``(..., B // beam_stride + 1)``.
+    """
+    scan = np.asarray(obs["scan"], dtype=np.float32)[..., ::beam_stride]
+    speed = np.asarray(obs["speed"], dtype=np.float32).reshape(scan.shape[:-1] + (1,))
+    return np.concatenate([scan, speed], axis=-1)
+
+
+def select(obs: dict[str, np.ndarray], index) -> dict[str, np.ndarray]:
+    """The observation of one car (or a sub-batch) out of a batched observation dict."""
+    return {k: v[index] for k, v in obs.items()}

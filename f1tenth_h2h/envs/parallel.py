@@ -1,0 +1,186 @@
+"""The PettingZoo ParallelEnv: two cars, both controlled from outside."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from f1tenth_h2h.envs.core import HeadToHeadWorlds
+from f1tenth_h2h.envs.observations import (
+    VIEWS,
+    action_space,
+    flat_observation,
+    observation_space,
+    select,
+)
+from f1tenth_h2h.envs.rewards import RewardConfig
+from f1tenth_h2h.envs.scenario_source import ScenarioSource
+from f1tenth_h2h.sim.simulator import SimConfig
+
+AGENTS = ("ego", "opponent")
+
+
+class H2HParallelEnv(ParallelEnv):
+    """Head-to-head F1TENTH racing.
+
+    ## Description
+    Two F1TENTH cars on one track: the ``ego`` starts on the center reference line,
+    the ``opponent`` a gap ahead on a reference line (the scenario says which).
+    Both are controlled from outside; the single-agent `H2HEnv` embeds an opponent.
+
+    | agents | ``["ego", "opponent"]`` |
+    |---|---|
+    | action (each) | ``Box([-0.4189, -5], [0.4189, 17.9])`` = (steer rad, speed m/s) |
+    | observation (each) | ``Dict`` (view ``full``) or ``Box((B+1,))`` (view ``end2race``) |
+    | control rate | 40 Hz (``sim_config.control_dt``) |
+
+    ## Action Space
+    ``(steer, speed)`` targets for the F1TENTH gym's command controller; values are
+    clipped to the limits; NaN/inf raise `SimulationError`.
+
+    ## Observation Space
+    See `f1tenth_h2h.envs.observations.observation_space`: LiDAR scan (B beams, beam
+    ``i`` at ``-π + i·2π/1440·stride`` in the body frame, counter-clockwise; the middle
+    beam looks forward), speed, pose, velocity, yaw rate, steering angle, Frenet (s, d).
+    The ``end2race`` view is the scan followed by the speed.
+
+    ## Rewards
+    Per car, ``0.01·d_t − 3·c_t``: metres gained along the centerline this step and a
+    penalty when the car is in a collision (`RewardConfig`).
+
+    ## Starting State
+    From a scenario ``(track, s0, Δs0, r_opp, α_opp, duration, …)``: ``options={"scenario":
+    s}`` at reset, else the next from ``scenarios`` (cycled), else one sampled with the
+    reset seed. Both cars start at rest unless the scenario says otherwise.
+
+    ## Episode End
+    Terminated when either car collides (wall or other car); truncated at the scenario
+    duration. The final ``infos`` of both agents hold ``"outcome"``: ``collision``,
+    ``overtake`` (ego ahead by ≥ 0.58 m) or ``follow``, with the gap, progress, mean
+    speed, peak lateral acceleration and collision kind.
+
+    ## Arguments
+    | name | type | default | meaning |
+    |---|---|---|---|
+    | track | str or Track | ``"procedural:0"`` | track name, path or object |
+    | scenarios | ScenarioSet, list or None | None | scenarios to cycle through |
+    | view | str | ``"full"`` | ``"full"`` or ``"end2race"`` |
+    | beam_stride | int | 1 | compute every k-th of the 1440 beams (8 → 180) |
+    | sim_config | SimConfig | None | rates, tyre model, LiDAR options (overrides beam_stride) |
+    | reward | RewardConfig | None | reward coefficients |
+    | render_mode | str | None | ``"rgb_array"`` or ``"human"`` |
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"name": "f1tenth_h2h_v0", "render_modes": ["rgb_array", "human"], "render_fps": 40, "is_parallelizable": True}
+
+    def __init__(
+        self,
+        track: Any = "procedural:0",
+        scenarios: Any = None,
+        *,
+        view: str = "full",
+        beam_stride: int = 1,
+        sim_config: SimConfig | None = None,
+        reward: RewardConfig | None = None,
+        params=None,
+        render_mode: str | None = None,
+    ) -> None:
+        from f1tenth_h2h.track.lookup import load_track
+
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.track = load_track(track) if isinstance(track, str) else track
+        cfg = sim_config or SimConfig(beam_stride=beam_stride)
+        self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward)
+        self.view = view
+        self.render_mode = render_mode
+        self.source = ScenarioSource(self.track, scenarios)
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        space = observation_space(cfg.n_beams, cfg.lidar.range_max, self.track.length, view)
+        self.observation_spaces = {a: space for a in AGENTS}
+        self.action_spaces = {a: action_space() for a in AGENTS}
+        self._np_random, _ = seeding.np_random(None)
+        self._renderer = None
+        self._actions = np.zeros((1, 2, 2))
+        self.scenario = None
+
+    def observation_space(self, agent: str):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str):
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._np_random, _ = seeding.np_random(seed)
+        scenario = (options or {}).get("scenario") or self.source.next(self._np_random)
+        self.scenario = scenario
+        noise_seed = int(self._np_random.integers(2**31)) if seed is not None else None
+        obs = self.worlds.reset_worlds([0], [scenario], seed=noise_seed)
+        self.agents = list(AGENTS)
+        if self._renderer is not None:
+            self._renderer.reset()
+        info = {"scenario": scenario.to_dict() if hasattr(scenario, "to_dict") else scenario}
+        return self._observe(obs), {a: dict(info) for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]):
+        for a in AGENTS:
+            if a not in actions:
+                raise KeyError(f"missing action for agent {a!r}; expected actions for {list(AGENTS)}")
+        return self.advance(actions)
+
+    def advance(self, actions: dict[str, np.ndarray], opponent_fault: str | None = None):
+        """`step`, optionally ending the episode because the opponent failed."""
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        for i, a in enumerate(AGENTS):
+            self._actions[0, i] = np.asarray(actions[a], dtype=np.float64).reshape(2)
+        faults = [opponent_fault] if opponent_fault is not None else None
+        obs, rew, term, trunc, outcomes = self.worlds.step(self._actions, faults=faults)
+        observations = self._observe(obs)
+        rewards = {a: float(rew[0, i]) for i, a in enumerate(AGENTS)}
+        terminations = {a: bool(term[0]) for a in AGENTS}
+        truncations = {a: bool(trunc[0]) for a in AGENTS}
+        infos = {a: {} for a in AGENTS}
+        if outcomes[0] is not None:
+            infos = {a: dict(outcomes[0]) for a in AGENTS}
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
+        out = {}
+        for i, a in enumerate(AGENTS):
+            o = select(obs, (0, i))
+            out[a] = flat_observation(o) if self.view == "end2race" else o
+        return out
+
+    def state(self) -> np.ndarray:
+        """Global state: both cars' ``[x, y, δ, v, ψ, r, β]``, flattened."""
+        return self.worlds.sim.state[0].astype(np.float32).ravel()
+
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from f1tenth_h2h.envs.rendering import Renderer
+
+            self._renderer = Renderer(self.track, mode=self.render_mode)
+        return self._renderer.draw(self.worlds.sim.state[0], self.worlds.sim.scan()[0], self.worlds.config)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

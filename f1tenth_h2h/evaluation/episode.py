@@ -1,0 +1,82 @@
+"""Run one scenario and keep what a figure or a video needs: trajectories and frames."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 2, sim_config=None,
+                ego_kwargs: dict | None = None) -> dict[str, Any]:
+    """Drive ``ego`` against the scenario's opponent once.
+
+    Returns:
+        ``outcome`` (the final info dict), ``ego`` and ``opponent`` ``(T, 7)``
+        trajectories, and with ``render=True`` a list of ``frames``.
+    """
+    from f1tenth_h2h.agents import make_agent
+    from f1tenth_h2h.envs.opponents import OpponentPool
+    from f1tenth_h2h.envs.parallel import H2HParallelEnv
+
+    env = H2HParallelEnv(track=scenario.track, sim_config=sim_config, render_mode="rgb_array" if render else None)
+    cfg = env.worlds.config
+    agent = make_agent(ego, track=env.track, lidar=cfg.lidar, beam_stride=cfg.beam_stride,
+                       control_dt=cfg.control_dt, line="center", **(ego_kwargs or {}))
+    agent.reset(seed=scenario.seed)
+    pool = OpponentPool(env.track, cfg)
+    fault = pool.agent_for(scenario).reset(seed=scenario.seed)
+    obs, _ = env.reset(seed=scenario.seed, options={"scenario": scenario})
+    states = [env.worlds.sim.state[0].copy()]
+    frames = [env.render()] if render else []
+    info: dict = {}
+    step = 0
+    while env.agents:
+        opp_obs = {k: v[None] for k, v in obs["opponent"].items()}
+        opp_action, faults = pool.act([scenario], opp_obs)
+        fault = fault or faults[0]
+        obs, _, _, _, infos = env.advance({"ego": np.asarray(agent.act(obs["ego"])), "opponent": opp_action[0]},
+                                          opponent_fault=fault)
+        states.append(env.worlds.sim.state[0].copy())
+        step += 1
+        if render and (step % frame_every == 0 or not env.agents):
+            frames.append(env.render())
+        info = infos["ego"]
+    traj = np.array(states)
+    return {"outcome": info, "ego": traj[:, 0], "opponent": traj[:, 1], "frames": frames, "track": env.track}
+
+
+def trajectory_figure(track, ego: np.ndarray, opponent: np.ndarray, path: str | Path | None = None,
+                      title: str = ""):
+    """A figure like the paper's Fig. 3: the track, the ego (blue) and opponent (red) paths.
+
+    Returns the matplotlib figure; with ``path`` it is also saved (PNG/PDF by suffix).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    occ = track.occupancy
+    h, w = occ.occupied.shape
+    extent = (occ.origin[0], occ.origin[0] + w * occ.resolution, occ.origin[1], occ.origin[1] + h * occ.resolution)
+    pad = 3.0
+    xy = np.concatenate([ego[:, :2], opponent[:, :2]])
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.imshow(~occ.occupied, cmap="gray", origin="lower", extent=extent, vmin=-0.3, vmax=1.0)
+    ax.plot(ego[:, 0], ego[:, 1], color="tab:blue", lw=2, label="ego")
+    ax.plot(opponent[:, 0], opponent[:, 1], color="tab:red", lw=2, label="opponent")
+    for traj, color in ((ego, "tab:blue"), (opponent, "tab:red")):
+        ax.plot(traj[-1, 0], traj[-1, 1], "o", color=color, ms=6)
+    ax.set_xlim(xy[:, 0].min() - pad, xy[:, 0].max() + pad)
+    ax.set_ylim(xy[:, 1].min() - pad, xy[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title)
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=150, bbox_inches="tight")
+    return fig

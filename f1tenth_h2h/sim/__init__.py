@@ -1,0 +1,1 @@
+"""Batched F1TENTH physics: single-track dynamics, LiDAR, collisions. No gym or torch here."""

@@ -1,0 +1,371 @@
+"""Batched 2D LiDAR: exact ranges to the wall segments and to the other car's rectangle.
+
+Beam convention (docs/architecture.md): layout ``"circle"`` puts beam ``i`` of ``n`` at
+body angle ``-fov/2 + i·fov/n`` (``-π + i·2π/n`` at the default fov: beam 0 looks
+straight back, beam ``n/2`` straight ahead, counter-clockwise); ``"gym"`` at
+``-fov/2 + i·fov/(n-1)`` as in the F1TENTH gym.
+
+Method: an exact polar sweep. For each segment within range, the angular interval it
+spans as seen from the sensor is computed with a *pseudo-angle* (monotone in the angle,
+one division, no atan2); only the beams inside that interval are visited (a lookup
+table maps a pseudo-angle to a beam index, for any sorted beam set), and each is
+intersected exactly, keeping the nearest hit. Intervals are padded by `_PAD` so a beam
+exactly through a vertex shared by two segments is never lost to rounding; the padded
+edge beams are then checked against the segment's end points (tolerance `_S_TOL`), so
+padding never creates hits. Intervals crossing the seam of the beam set wrap into two
+ranges. A segment collinear with the sensor is seen as its nearer end point.
+
+Noise and dropout are *not* applied here: the simulator draws them from its per-world
+generators (`Simulator._add_scan_noise`).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from f1tenth_h2h.errors import SimulationError
+from f1tenth_h2h.sim.segment_grid import CellTable, SegmentGrid, cell_range
+
+LAYOUTS = ("circle", "gym")
+_PAD = 1e-9
+"""Padding of every angular interval, in pseudo-angle units (≈ 1e-9 rad)."""
+_S_TOL = 1e-9
+"""Tolerance on the segment parameter of an edge beam (shared vertices hit both sides)."""
+_COLLINEAR = 1e-10
+"""A segment whose line passes within this many metres of the sensor is collinear."""
+_MIN_SPACING = 1e-7
+"""Smallest allowed gap between two beams (rad): edge checks assume it is ≫ `_PAD`."""
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """A 2D LiDAR mounted at the car's reference point.
+
+    Args:
+        n_beams: beams per full scan.
+        fov: field of view (rad), ``0 < fov ≤ 2π``.
+        range_max: metres returned where nothing is hit.
+        layout: ``"circle"`` (``-fov/2 + i·fov/n``; default ``-π + i·2π/1440``) or
+            ``"gym"`` (``-fov/2 + i·fov/(n-1)``, the F1TENTH gym).
+        noise_std: Gaussian range noise (m), applied by the simulator.
+        dropout: probability that a beam returns ``range_max``, applied by the simulator.
+    """
+
+    n_beams: int = 1440
+    fov: float = 2.0 * math.pi
+    range_max: float = 10.0
+    layout: str = "circle"
+    noise_std: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise SimulationError(f"lidar layout must be one of {LAYOUTS}, got {self.layout!r}")
+        if int(self.n_beams) != self.n_beams or self.n_beams < (2 if self.layout == "gym" else 1):
+            raise SimulationError(
+                f"n_beams must be an integer >= {2 if self.layout == 'gym' else 1} "
+                f"for layout {self.layout!r}, got {self.n_beams}"
+            )
+        if not (0.0 < self.fov <= 2.0 * math.pi + 1e-9):
+            raise SimulationError(f"fov must be in (0, 2π] rad, got {self.fov}")
+        if not (np.isfinite(self.range_max) and self.range_max > 0):
+            raise SimulationError(f"range_max must be a positive number of metres, got {self.range_max}")
+        if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise SimulationError(f"noise_std must be >= 0 m, got {self.noise_std}")
+        if not (0.0 <= self.dropout < 1.0):
+            raise SimulationError(f"dropout must be a probability in [0, 1), got {self.dropout}")
+        if self.fov / max(self.n_beams, 2) < _MIN_SPACING:
+            raise SimulationError(f"{self.n_beams} beams over fov={self.fov} are closer than {_MIN_SPACING} rad")
+
+    def angles(self) -> np.ndarray:
+        """``(n_beams,)`` body-frame beam angles (rad), increasing (counter-clockwise)."""
+        i = np.arange(self.n_beams, dtype=np.float64)
+        step = self.fov / (self.n_beams if self.layout == "circle" else self.n_beams - 1)
+        return -0.5 * self.fov + i * step
+
+    def beam_indices(self, stride: int = 1) -> np.ndarray:
+        """Indices of every ``stride``-th beam (``0, stride, 2·stride, …``)."""
+        if int(stride) != stride or stride < 1 or self.n_beams % stride:
+            raise SimulationError(f"beam stride must be a positive divisor of n_beams={self.n_beams}, got {stride}")
+        return np.arange(0, self.n_beams, int(stride))
+
+    def beam_view(self, stride: int = 1) -> "BeamLayout":
+        """Precomputed `BeamLayout` of every ``stride``-th beam: scans cost only those beams."""
+        return make_beam_layout(self.angles()[self.beam_indices(stride)])
+
+
+class BeamLayout(NamedTuple):
+    """What the sweep needs to map an angle to the beams it covers, for any sorted beam set.
+
+    Angles are measured from the first beam ``theta0``; ``q`` is the pseudo-angle in
+    ``[0, 4]`` of each beam's offset, ``lut[k]`` the first beam with ``q ≥ k / lut_scale``.
+    """
+
+    angles: np.ndarray  # (B,) body-frame angles
+    theta0: float
+    dx: np.ndarray  # (B,) cos(angle - theta0)
+    dy: np.ndarray  # (B,) sin(angle - theta0)
+    q: np.ndarray  # (B,) pseudo-angle of the offset, non-decreasing in [0, 4]
+    lut: np.ndarray  # (K + 1,) int64
+    lut_scale: float  # K / 4
+
+
+def make_beam_layout(angles: np.ndarray) -> BeamLayout:
+    """A `BeamLayout` for strictly increasing body-frame ``angles`` spanning at most 2π."""
+    a = np.ascontiguousarray(angles, dtype=np.float64)
+    if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)):
+        raise SimulationError(f"beam angles must be a non-empty finite 1-D array, got shape {a.shape}")
+    if a.size > 1 and np.min(np.diff(a)) < _MIN_SPACING:
+        raise SimulationError(f"beam angles must increase by at least {_MIN_SPACING} rad from beam to beam")
+    off = a - a[0]
+    if off[-1] > 2.0 * math.pi + 1e-9:
+        raise SimulationError(f"beam angles must span at most 2π rad, got {off[-1]:.6f}")
+    dx, dy = np.cos(off), np.sin(off)
+    q = np.array([_pseudo_angle(x, y) for x, y in zip(dx, dy)])
+    q[0] = 0.0
+    q[off >= 2.0 * math.pi - 1e-12] = 4.0  # a last beam at +2π (gym, fov = 2π) sorts last
+    q = np.maximum.accumulate(q)
+    k = 4 * a.size
+    lut = np.searchsorted(q, np.arange(k + 1) * (4.0 / k), side="left").astype(np.int64)
+    return BeamLayout(a, float(a[0]), dx, dy, q, lut, k / 4.0)
+
+
+_LAYOUT_CACHE: "OrderedDict[bytes, BeamLayout]" = OrderedDict()
+
+
+def _layout_of(beams: np.ndarray | BeamLayout) -> BeamLayout:
+    """Raw angle arrays are turned into layouts once and cached (keyed by their bytes)."""
+    if isinstance(beams, BeamLayout):
+        return beams
+    key = np.ascontiguousarray(beams, dtype=np.float64).tobytes()
+    layout = _LAYOUT_CACHE.get(key)
+    if layout is None:
+        layout = make_beam_layout(beams)
+        _LAYOUT_CACHE[key] = layout
+        if len(_LAYOUT_CACHE) > 16:
+            _LAYOUT_CACHE.popitem(last=False)
+    return layout
+
+
+def scan_worlds(
+    poses: np.ndarray,
+    corners: np.ndarray,
+    grid: SegmentGrid,
+    beams: np.ndarray | BeamLayout,
+    range_max: float,
+    out: np.ndarray,
+) -> np.ndarray:
+    """Scan every car of every world, in place.
+
+    Args:
+        poses: ``(N, 2, 3)`` float64 ``(x, y, yaw)`` of the sensors (m, rad).
+        corners: ``(N, 2, 4, 2)`` float64 footprint corners (`collisions.car_corners`);
+            car ``k`` sees the other car's rectangle, never its own.
+        grid: the wall `SegmentGrid`.
+        beams: ``(B,)`` body-frame beam angles (rad, increasing) or a `BeamLayout`.
+        range_max: metres returned where nothing is hit.
+        out: ``(N, 2, B)`` float32, filled with ranges (m).
+    """
+    layout = _layout_of(beams)
+    n = poses.shape[0]
+    b = layout.angles.shape[0]
+    if poses.shape != (n, 2, 3) or corners.shape != (n, 2, 4, 2) or out.shape != (n, 2, b):
+        raise SimulationError(
+            f"scan_worlds expects poses (N, 2, 3), corners (N, 2, 4, 2), out (N, 2, {b}); "
+            f"got {poses.shape}, {corners.shape}, {out.shape}"
+        )
+    if out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise SimulationError(f"out must be a C-contiguous float32 array, got {out.dtype}")
+    if range_max > grid.sensor.reach:
+        warnings.warn(
+            f"range_max={range_max} exceeds the segment grid's reach={grid.sensor.reach}: every scan "
+            "visits every segment (slow); build the SegmentGrid with reach >= range_max",
+            stacklevel=2,
+        )
+    _scan_kernel(poses, corners, grid, layout, float(range_max), out)
+    return out
+
+
+def _scan_kernel(poses, corners, grid, layout, range_max, out):
+    # numba's parallel loops take arrays and scalars only: pass the tuples' fields flat
+    _scan_parallel(poses, corners, grid.segments, *grid.sensor, *layout, range_max, out)
+
+
+@nb.njit(cache=True, parallel=True)
+def _scan_parallel(poses, corners, segments, x0, y0, cell, nx, ny, reach, start, items,
+                   angles, theta0, dx, dy, q, lut, lut_scale, range_max, out):
+    for w in nb.prange(2 * poses.shape[0]):
+        i, k = w // 2, w % 2
+        table = CellTable(x0, y0, cell, nx, ny, reach, start, items)
+        grid = SegmentGrid(segments, table, table)
+        layout = BeamLayout(angles, theta0, dx, dy, q, lut, lut_scale)
+        scan_one(poses[i, k, 0], poses[i, k, 1], poses[i, k, 2], corners[i, 1 - k], grid, layout,
+                 range_max, out[i, k])
+
+
+@nb.njit(cache=True)
+def scan_one(px, py, yaw, other, grid, layout, range_max, o):
+    """One scan from ``(px, py, yaw)`` into ``o`` (B,): walls of ``grid`` and the
+    ``(4, 2)`` rectangle ``other`` (pass NaN corners for no other car)."""
+    o[:] = range_max
+    ang = yaw + layout.theta0
+    c, s = math.cos(ang), math.sin(ang)
+    seg = grid.segments
+    r2 = range_max * range_max
+    if range_max <= grid.sensor.reach:
+        start, end = cell_range(grid.sensor, px, py)
+        for k in range(start, end):
+            j = grid.sensor.items[k]
+            _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, layout, o)
+    else:
+        for j in range(seg.shape[0]):
+            _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, layout, o)
+    for e in range(4):
+        f = (e + 1) % 4
+        _sweep(other[e, 0], other[e, 1], other[f, 0], other[f, 1], px, py, c, s, r2, layout, o)
+
+
+@nb.njit(cache=True, inline="always")
+def _pseudo_angle(x, y):
+    """Monotone stand-in for atan2(y, x) mod 2π, in [0, 4) (quadrant + diamond fraction)."""
+    if y >= 0.0:
+        if x >= 0.0:
+            return y / (x + y)
+        return 1.0 - x / (y - x)
+    if x < 0.0:
+        return 2.0 - y / (-x - y)
+    return 3.0 + x / (x - y)
+
+
+@nb.njit(cache=True, inline="always")
+def _first_at_least(layout, v):
+    """Index of the first beam with ``q ≥ v`` (``v`` in [0, 4])."""
+    i = layout.lut[int(v * layout.lut_scale)]
+    q = layout.q
+    while i < q.shape[0] and q[i] < v:
+        i += 1
+    return i
+
+
+@nb.njit(cache=True, inline="always")
+def _first_above(layout, v):
+    """Index of the first beam with ``q > v`` (``v`` in [0, 4])."""
+    i = layout.lut[int(v * layout.lut_scale)]
+    q = layout.q
+    while i < q.shape[0] and q[i] <= v:
+        i += 1
+    return i
+
+
+@nb.njit(cache=True, inline="always")
+def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, layout, o):
+    """Intersect world segment g with the beams it spans; keep the nearest hits in ``o``."""
+    # segment in the frame of the sensor rotated to the first beam (beam offsets = angles)
+    tx, ty = gx0 - px, gy0 - py
+    ax, ay = c * tx + s * ty, c * ty - s * tx
+    tx, ty = gx1 - px, gy1 - py
+    bx, by = c * tx + s * ty, c * ty - s * tx
+    ex, ey = bx - ax, by - ay
+    da, db = ax * ax + ay * ay, bx * bx + by * by
+    if not (da <= r2 or db <= r2):  # both ends out of range (or NaN): is any point in range?
+        ee = ex * ex + ey * ey
+        t = min(max(-(ax * ex + ay * ey) / ee, 0.0), 1.0)
+        qx, qy = ax + t * ex, ay + t * ey
+        if not (qx * qx + qy * qy <= r2):
+            return
+    cross = ax * by - ay * bx
+    if abs(cross) <= _COLLINEAR * math.sqrt(ex * ex + ey * ey):
+        if ax * bx + ay * by <= 0.0:
+            return  # the sensor lies on the segment (inside a wall)
+        nx_, ny_ = (ax, ay) if da <= db else (bx, by)
+        r = math.sqrt(min(da, db))
+        q0 = _pseudo_angle(nx_, ny_)
+        _visit_point(q0 - _PAD, q0 + _PAD, r, layout, o)
+        return
+    if cross > 0.0:
+        lo, hi = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
+    else:
+        lo, hi = _pseudo_angle(bx, by), _pseudo_angle(ax, ay)
+    if hi < lo:
+        hi += 4.0
+    lo -= _PAD
+    hi += _PAD
+    if lo < 0.0:
+        lo += 4.0
+        hi += 4.0
+    _visit(_first_at_least(layout, lo), _first_above(layout, min(hi, 4.0)), ax, ay, ex, ey, cross, layout, o)
+    if hi > 4.0:
+        _visit(0, _first_above(layout, hi - 4.0), ax, ay, ex, ey, cross, layout, o)
+
+
+@nb.njit(cache=True, inline="always")
+def _visit(i0, i1, ax, ay, ex, ey, cross, layout, o):
+    """Beams ``i0 ≤ i < i1`` against segment ``a + u·e``; edge beams check ``u ∈ [0, 1]``."""
+    bdx, bdy = layout.dx, layout.dy
+    for i in range(i0, i1):
+        dx, dy = bdx[i], bdy[i]
+        den = dx * ey - dy * ex
+        if i == i0 or i == i1 - 1:
+            if den == 0.0:
+                continue
+            u = (ax * dy - ay * dx) / den
+            if u < -_S_TOL or u > 1.0 + _S_TOL:
+                continue
+        t = cross / den
+        if t >= 0.0 and t < o[i]:
+            o[i] = t
+
+
+@nb.njit(cache=True, inline="always")
+def _visit_point(lo, hi, r, layout, o):
+    """Beams whose pseudo-angle lies in [lo, hi] (may wrap) hit at range ``r``."""
+    if lo < 0.0:
+        lo += 4.0
+        hi += 4.0
+    for i in range(_first_at_least(layout, lo), _first_above(layout, min(hi, 4.0))):
+        o[i] = min(o[i], r)
+    if hi > 4.0:
+        for i in range(0, _first_above(layout, hi - 4.0)):
+            o[i] = min(o[i], r)
+
+
+def scan_reference(
+    pose: np.ndarray, segments: np.ndarray, angles: np.ndarray, range_max: float
+) -> np.ndarray:
+    """Brute force (every beam × every segment, numpy) for tests: ``(B,)`` float64 ranges.
+
+    ``segments`` should include the other car's four edges when it is to be seen.
+    Same conventions as the sweep: end points within `_S_TOL` count as hits, a
+    collinear segment is seen at its nearer end point.
+    """
+    x, y, yaw = (float(v) for v in pose)
+    th = yaw + np.asarray(angles, dtype=np.float64)
+    d = np.stack([np.cos(th), np.sin(th)], axis=1)[:, None, :]  # (B, 1, 2)
+    seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    a = seg[None, :, :2] - (x, y)
+    e = seg[None, :, 2:] - seg[None, :, :2]
+    den = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+    cross = a[..., 0] * e[..., 1] - a[..., 1] * e[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross / den
+        u = (a[..., 0] * d[..., 1] - a[..., 1] * d[..., 0]) / den
+    hit = (den != 0) & (u >= -_S_TOL) & (u <= 1 + _S_TOL) & (t >= 0)
+    # collinear segments: seen at the nearer end point, along that end point's direction
+    elen = np.hypot(e[..., 0], e[..., 1])
+    col = np.abs(cross) <= _COLLINEAR * elen
+    b = a + e
+    front = (a * b).sum(-1) > 0
+    near = np.where((np.hypot(*a.transpose(2, 0, 1)) <= np.hypot(*b.transpose(2, 0, 1)))[..., None], a, b)
+    r_near = np.hypot(near[..., 0], near[..., 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ndir = near / r_near[..., None]
+    along = (ndir * d).sum(-1) > 1 - 1e-15
+    t = np.where(col, np.where(front & along, r_near, np.inf), np.where(hit, t, np.inf))
+    best = t.min(axis=1) if seg.shape[0] else np.full(len(th), np.inf)
+    return np.minimum(best, range_max)

@@ -1,0 +1,279 @@
+"""The batched simulator: N independent worlds × 2 cars on one track.
+
+One `Simulator.step` call reads as named stages, like Brax's pipeline:
+
+1. check the actions,
+2. ``dynamics``: sub-stepped RK4 of the single-track model with the F1TENTH command
+   controller (steering delay included),
+3. ``collisions``: footprints against the walls and against each other,
+4. ``lidar``: one scan per car that sees the walls and the other car.
+
+Parameters (per car, per world) live apart from the state, so domain randomisation is
+a change of data, not code.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from f1tenth_h2h.errors import SimulationError
+from f1tenth_h2h.sim import collisions, dynamics, lidar
+from f1tenth_h2h.sim.lidar import LidarConfig
+from f1tenth_h2h.sim.params import VehicleParams, stack_params
+from f1tenth_h2h.sim.segment_grid import SegmentGrid
+
+N_CARS = 2
+NO_COLLISION, WALL, CAR = 0, 1, 2
+COLLISION_KINDS = {NO_COLLISION: None, WALL: "wall", CAR: "car"}
+"""Codes of `StepResult.collision` and the kind names reported to users."""
+
+STEER_LIMIT = 0.4189
+SPEED_LIMITS = (-5.0, 17.9)
+"""Action limits exposed to agents (steer ±0.4189 rad; the real car's top speed 17.9 m/s)."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Rates and options of a simulator.
+
+    Args:
+        control_dt: seconds between actions and scans (40 Hz by default).
+        physics_dt: RK4 step; ``control_dt`` must be a whole multiple of it.
+        steer_delay: steering command delay in physics steps (the gym's buffer: 2).
+        friction_limited: cap tyre forces at mu·g (default: the gym's linear tyres).
+        lidar: beam layout, range, noise and dropout of the scanner.
+        beam_stride: compute every ``beam_stride``-th beam only (8 → 180 of 1440 beams).
+        collisions: check car–wall and car–car collisions after every control step.
+    """
+
+    control_dt: float = 0.025
+    physics_dt: float = 0.005
+    steer_delay: int = 2
+    friction_limited: bool = False
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    beam_stride: int = 1
+    collisions: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.physics_dt > 0 or not self.control_dt > 0:
+            raise SimulationError(
+                f"control_dt and physics_dt must be positive, got {self.control_dt} and {self.physics_dt}"
+            )
+        ratio = self.control_dt / self.physics_dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise SimulationError(
+                f"control_dt ({self.control_dt}) must be a whole multiple of physics_dt ({self.physics_dt})"
+            )
+        if self.steer_delay < 0:
+            raise SimulationError(f"steer_delay must be >= 0 physics steps, got {self.steer_delay}")
+        if self.beam_stride < 1 or self.lidar.n_beams % self.beam_stride:
+            raise SimulationError(
+                f"beam_stride must divide n_beams={self.lidar.n_beams}, got {self.beam_stride}"
+            )
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def n_beams(self) -> int:
+        """Beams per computed scan (after the stride)."""
+        return self.lidar.n_beams // self.beam_stride
+
+    def beam_angles(self) -> np.ndarray:
+        """Body-frame angles of the computed beams, ``(n_beams,)`` rad."""
+        return self.lidar.angles()[self.lidar.beam_indices(self.beam_stride)]
+
+
+@dataclass
+class StepResult:
+    """What one control step produced (arrays are views into the simulator: copy to keep).
+
+    Attributes:
+        state: ``(N, 2, 7)`` car states ``[x, y, δ, v, ψ, r, β]``.
+        scans: ``(N, 2, B)`` float32 ranges in metres.
+        collision: ``(N, 2)`` int8 collision code per car (0 none, 1 wall, 2 car).
+        lat_acc: ``(N, 2)`` peak |lateral acceleration| in this step, m/s².
+    """
+
+    state: np.ndarray
+    scans: np.ndarray
+    collision: np.ndarray
+    lat_acc: np.ndarray
+
+
+class Simulator:
+    """N worlds × 2 cars, advanced together.
+
+    Args:
+        walls: ``(M, 4)`` wall segments ``[x0, y0, x1, y1]`` (m).
+        occupied: ``(H, W)`` bool occupancy grid, row 0 at ``origin_y`` (for the
+            car-centre-in-wall test).
+        resolution: metres per grid cell.
+        origin: world ``(x, y)`` of the grid's lower-left corner.
+        n_worlds: number of independent worlds.
+        config: rates and options.
+        params: one `VehicleParams` for all cars, an ``(ego, opponent)`` pair, or an
+            ``(N, 2, P)`` array (domain randomisation).
+        seed: seeds the per-world noise generators (scan noise and dropout).
+    """
+
+    def __init__(
+        self,
+        walls: np.ndarray,
+        occupied: np.ndarray,
+        resolution: float,
+        origin: tuple[float, float],
+        n_worlds: int = 1,
+        *,
+        config: SimConfig | None = None,
+        params: VehicleParams | tuple | np.ndarray | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if int(n_worlds) < 1:
+            raise SimulationError(f"n_worlds must be >= 1, got {n_worlds}")
+        self.config = config or SimConfig()
+        self.n_worlds = int(n_worlds)
+        self.grid = SegmentGrid.build(np.asarray(walls, dtype=np.float64), reach=self.config.lidar.range_max)
+        self.occupied = np.ascontiguousarray(occupied, dtype=np.bool_)
+        self.resolution = float(resolution)
+        self.origin = np.asarray(origin[:2], dtype=np.float64)
+        self.params = stack_params(params if params is not None else VehicleParams(), self.n_worlds)
+        self._dims = np.ascontiguousarray(
+            self.params[..., [dynamics_param("length"), dynamics_param("width")]]
+        )
+        self._beams = self.config.lidar.beam_view(self.config.beam_stride)
+        n, b = self.n_worlds, self.config.n_beams
+        self.state = np.zeros((n, N_CARS, dynamics.STATE_DIM))
+        self.steer_buffer = np.zeros((n, N_CARS, max(self.config.steer_delay, 1)))
+        self.time = np.zeros(n)
+        self.peak_lat_acc = np.zeros((n, N_CARS))
+        self._targets = np.zeros((n, N_CARS, 2))
+        self._lat_acc = np.zeros((n, N_CARS))
+        self._corners = np.zeros((n, N_CARS, 4, 2))
+        self._scans = np.zeros((n, N_CARS, b), dtype=np.float32)
+        self._wall_hit = np.zeros((n, N_CARS), dtype=np.bool_)
+        self._car_hit = np.zeros(n, dtype=np.bool_)
+        self._collision = np.zeros((n, N_CARS), dtype=np.int8)
+        self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
+
+    @classmethod
+    def from_track(cls, track, n_worlds: int = 1, **kwargs) -> "Simulator":
+        """A simulator on a `f1tenth_h2h.track.Track` (its walls and occupancy grid)."""
+        occ = track.occupancy
+        return cls(track.walls, occ.occupied, occ.resolution, occ.origin, n_worlds, **kwargs)
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self,
+        poses: np.ndarray,
+        speeds: np.ndarray | float = 0.0,
+        worlds: np.ndarray | None = None,
+        seed: int | None = None,
+    ) -> StepResult:
+        """Place cars and zero everything else in the selected worlds.
+
+        Args:
+            poses: ``(K, 2, 3)`` ``(x, y, yaw)`` per car for the K selected worlds.
+            speeds: ``(K, 2)`` initial speeds (m/s) or a scalar.
+            worlds: indices of the worlds to reset (default: all, K = N).
+            seed: reseed the noise generators of the reset worlds
+                (world k of this call gets the k-th child of ``SeedSequence(seed)``).
+        """
+        idx = np.arange(self.n_worlds) if worlds is None else np.asarray(worlds, dtype=np.intp).ravel()
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (len(idx), N_CARS, 3) or not np.all(np.isfinite(poses)):
+            raise SimulationError(
+                f"poses must be finite with shape {(len(idx), N_CARS, 3)} (x, y, yaw per car), got {poses.shape}"
+            )
+        speeds = np.broadcast_to(np.asarray(speeds, dtype=np.float64), (len(idx), N_CARS))
+        self.state[idx] = 0.0
+        self.state[idx, :, dynamics.X] = poses[..., 0]
+        self.state[idx, :, dynamics.Y] = poses[..., 1]
+        self.state[idx, :, dynamics.YAW] = poses[..., 2]
+        self.state[idx, :, dynamics.V] = speeds
+        self.steer_buffer[idx] = 0.0
+        self.time[idx] = 0.0
+        self.peak_lat_acc[idx] = 0.0
+        self._lat_acc[idx] = 0.0
+        if seed is not None:
+            for k, s in zip(idx, np.random.SeedSequence(seed).spawn(len(idx))):
+                self._rngs[k] = np.random.default_rng(s)
+        self._sense()
+        return self._result()
+
+    # ------------------------------------------------------------------- step
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every world by one control step.
+
+        Args:
+            actions: ``(N, 2, 2)`` ``(steer [rad], speed [m/s])`` per car; clipped to
+                steer ±0.4189 and speed [-5, 17.9].
+        """
+        self._check_actions(actions)
+        np.clip(actions[..., 0], -STEER_LIMIT, STEER_LIMIT, out=self._targets[..., 0])
+        np.clip(actions[..., 1], *SPEED_LIMITS, out=self._targets[..., 1])
+        cfg = self.config
+        dynamics.step_worlds(
+            self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay,
+            cfg.physics_dt, cfg.n_substeps, cfg.friction_limited, self._lat_acc,
+        )
+        np.maximum(self.peak_lat_acc, self._lat_acc, out=self.peak_lat_acc)
+        self.time += cfg.control_dt
+        self._sense()
+        return self._result()
+
+    def _check_actions(self, actions: np.ndarray) -> None:
+        shape = (self.n_worlds, N_CARS, 2)
+        if not isinstance(actions, np.ndarray) or actions.shape != shape:
+            got = getattr(actions, "shape", type(actions).__name__)
+            raise SimulationError(f"actions must be an array of shape {shape} (steer, speed per car), got {got}")
+        if not np.all(np.isfinite(actions)):
+            w, c, k = np.argwhere(~np.isfinite(actions))[0]
+            what = ("steer", "speed")[k]
+            raise SimulationError(f"non-finite action: world {w}, car {c}, {what} = {actions[w, c, k]}")
+
+    # ---------------------------------------------------------------- sensing
+    def _sense(self) -> None:
+        """Collisions and scans for the current state."""
+        poses = np.ascontiguousarray(self.state[..., [dynamics.X, dynamics.Y, dynamics.YAW]])
+        collisions.car_corners(poses, self._dims, self._corners)
+        cfg = self.config
+        if cfg.collisions:
+            collisions.wall_collisions(
+                poses, self._corners, self.grid, self.occupied, self.resolution, self.origin, self._wall_hit
+            )
+            collisions.car_overlap(self._corners, self._car_hit)
+            self._collision[:] = np.where(self._wall_hit, WALL, NO_COLLISION)
+            self._collision[self._car_hit & ~self._wall_hit[:, 0], 0] = CAR
+            self._collision[self._car_hit & ~self._wall_hit[:, 1], 1] = CAR
+        lidar.scan_worlds(poses, self._corners, self.grid, self._beams, cfg.lidar.range_max, self._scans)
+        if cfg.lidar.noise_std > 0 or cfg.lidar.dropout > 0:
+            self._add_scan_noise()
+
+    def _add_scan_noise(self) -> None:
+        """Gaussian range noise and beam dropout (range → max), seeded per world."""
+        lid = self.config.lidar
+        for k, rng in enumerate(self._rngs):
+            scan = self._scans[k]
+            if lid.noise_std > 0:
+                scan += rng.normal(0.0, lid.noise_std, scan.shape).astype(np.float32)
+            if lid.dropout > 0:
+                scan[rng.random(scan.shape) < lid.dropout] = lid.range_max
+            np.clip(scan, 0.0, lid.range_max, out=scan)
+
+    def _result(self) -> StepResult:
+        return StepResult(self.state, self._scans, self._collision, self._lat_acc)
+
+    def scan(self) -> np.ndarray:
+        """The latest ``(N, 2, B)`` scans."""
+        return self._scans
+
+
+def dynamics_param(name: str) -> int:
+    """Index of a vehicle parameter in the ``(…, P)`` parameter arrays."""
+    from f1tenth_h2h.sim.params import PARAM_NAMES
+
+    return PARAM_NAMES.index(name)

@@ -1,0 +1,1 @@
+"""A third-party agent package, as an opponent author would write one."""

@@ -1,0 +1,234 @@
+"""API conformance and behaviour of the ParallelEnv, the gymnasium env and the VecEnv."""
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+import f1tenth_h2h
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.envs import H2HEnv, H2HParallelEnv
+from f1tenth_h2h.envs.outcomes import episode_outcome
+from f1tenth_h2h.envs.rewards import RewardConfig
+from f1tenth_h2h.errors import ScenarioError, SimulationError
+from f1tenth_h2h.scenarios import Scenario
+
+TRACK = "procedural:3"
+
+
+def scenario(**kw) -> Scenario:
+    base = dict(track=TRACK, s0=5.0, delta_s0=3.0, r_opp="left", alpha_opp=0.5, duration=2.0, seed=1)
+    base.update(kw)
+    return Scenario(**base)
+
+
+@pytest.fixture(scope="module")
+def track():
+    return f1tenth_h2h.load_track(TRACK)
+
+
+# --------------------------------------------------------------------- PettingZoo
+def test_parallel_api_test(track):
+    from pettingzoo.test import parallel_api_test
+
+    env = H2HParallelEnv(track, [scenario(duration=1.0)], beam_stride=8)
+    parallel_api_test(env, num_cycles=60)
+
+
+def test_parallel_seed_test(track):
+    from pettingzoo.test import parallel_seed_test
+
+    parallel_seed_test(lambda: H2HParallelEnv(track, beam_stride=8), num_cycles=30)
+
+
+def test_aec_api_and_render_test(track):
+    from pettingzoo.test import api_test, render_test
+
+    from f1tenth_h2h.envs import h2h_v0
+
+    api_test(h2h_v0.env(track=track, scenarios=[scenario(duration=0.5)], beam_stride=8), num_cycles=30)
+    render_test(lambda render_mode=None: h2h_v0.env(track=track, beam_stride=8, render_mode=render_mode))
+
+
+def test_rgb_array_frame(track):
+    env = H2HParallelEnv(track, [scenario()], render_mode="rgb_array", beam_stride=8)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    # both car colours are in the frame
+    assert (np.abs(frame.astype(int) - [30, 90, 230]).sum(-1) == 0).any()
+    assert (np.abs(frame.astype(int) - [220, 40, 40]).sum(-1) == 0).any()
+
+
+def test_human_mode_opens_no_window_before_a_frame(track, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    env = H2HParallelEnv(track, [scenario()], render_mode="human", beam_stride=8)
+    env.reset(seed=0)
+    assert env._renderer is None  # nothing drawn yet, so no window either
+    env.step({"ego": np.array([0.0, 1.0]), "opponent": np.array([0.0, 1.0])})
+    assert env._renderer is not None and env._renderer._figure is not None
+    env.close()
+
+
+# ---------------------------------------------------------------- gymnasium / SB3
+def test_gymnasium_registered_and_check_env():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make("f1tenth_h2h/H2H-v0", track=TRACK)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (181,)
+
+
+def test_sb3_check_env(track):
+    from stable_baselines3.common.env_checker import check_env
+
+    check_env(H2HEnv(track, [scenario()]), warn=True)
+    check_env(H2HEnv(track, [scenario()], view="full", beam_stride=8), warn=True)
+
+
+def test_timeout_reaches_sb3_as_truncation(track):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: H2HEnv(track, [scenario(duration=0.25, alpha_opp=0.3)])])
+    venv.reset()
+    for _ in range(10):
+        _, _, dones, infos = venv.step(np.array([[0.0, 0.5]]))
+        if dones[0]:
+            break
+    assert dones[0] and infos[0]["TimeLimit.truncated"] is True
+    assert infos[0]["outcome"] in ("follow", "overtake")
+
+
+# ----------------------------------------------------------------- behaviour
+def test_start_poses_follow_the_scenario(track):
+    env = H2HParallelEnv(track, [scenario(s0=10.0, delta_s0=3.0)])
+    obs, _ = env.reset(seed=0)
+    s_ego, d_ego = obs["ego"]["frenet"]
+    s_opp, d_opp = obs["opponent"]["frenet"]
+    assert s_ego == pytest.approx(10.0, abs=0.05)
+    assert s_opp == pytest.approx(13.0, abs=0.05)
+    wl, wr = track.widths_at(13.0)
+    assert d_opp == pytest.approx(wl - 0.35 * (wl + wr), abs=0.08)  # left line: 35 % from the left
+    assert abs(d_ego) < 0.08
+    # the opponent 3 m ahead, 0.33 m to the left, shows up a few degrees left of forward
+    ahead = obs["ego"]["scan"][720 - 40 : 720 + 41]
+    assert ahead.min() < 2.8 and np.argmin(ahead) > 40
+
+
+def test_reward_is_progress_minus_collision():
+    r = RewardConfig()
+    np.testing.assert_allclose(r(np.array([1.0, 2.0]), np.array([False, True])), [0.01, 0.02 - 3.0])
+
+
+def test_outcome_rules():
+    assert episode_outcome(gap=0.6, collision_kinds=(None, None))["outcome"] == "overtake"
+    assert episode_outcome(gap=0.5, collision_kinds=(None, None))["outcome"] == "follow"
+    out = episode_outcome(gap=2.0, collision_kinds=("car", "car"))
+    assert out["outcome"] == "collision" and out["collision_kind"] == "car" and out["collided"] == "both"
+    out = episode_outcome(gap=0.0, collision_kinds=(None, "wall"))
+    assert out["collided"] == "opponent" and out["collision_kind"] == "wall"
+    assert episode_outcome(gap=1.0, collision_kinds=(None, None), opponent_fault="boom")["outcome"] == "opponent_fault"
+
+
+def test_rear_end_collision_terminates_with_car_kind(track):
+    env = H2HParallelEnv(track, [scenario(delta_s0=1.5, r_opp="center", duration=3.0)], beam_stride=8)
+    obs, _ = env.reset(seed=0)
+    ego = make_agent("pure_pursuit", track=track, line="center")
+    infos = {}
+    for _ in range(200):
+        obs, rew, term, trunc, infos = env.step({"ego": ego.act(obs["ego"]), "opponent": np.array([0.0, 0.0])})
+        if not env.agents:
+            break
+    assert term["ego"] and infos["ego"]["outcome"] == "collision"
+    assert infos["ego"]["collision_kind"] == "car"
+    assert rew["ego"] < -2.9
+
+
+def test_bad_actions_raise(track):
+    env = H2HParallelEnv(track, [scenario()], beam_stride=8)
+    env.reset(seed=0)
+    with pytest.raises(SimulationError, match="non-finite action"):
+        env.step({"ego": np.array([np.nan, 1.0]), "opponent": np.array([0.0, 1.0])})
+    with pytest.raises(KeyError, match="missing action for agent 'opponent'"):
+        env.step({"ego": np.array([0.0, 1.0])})
+
+
+def test_scenario_for_another_track_is_rejected(track):
+    with pytest.raises(ScenarioError, match="procedural:99"):
+        H2HParallelEnv(track, [scenario(track="procedural:99")])
+
+
+class _Faulty:
+    def __init__(self, mode: str):
+        self.mode, self.n = mode, 0
+
+    def reset(self, seed=None):
+        self.n = 0
+
+    def act(self, obs):
+        self.n += 1
+        if self.n < 5:
+            return (0.0, 1.0)
+        return {"raise": lambda: 1 / 0, "nan": lambda: (np.nan, 1.0), "shape": lambda: (0.0, 1.0, 2.0),
+                "range": lambda: (0.0, 99.0)}[self.mode]()
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan", "shape", "range"])
+def test_faulty_opponent_ends_episode_as_opponent_fault(track, mode):
+    from f1tenth_h2h.agents.registry import register_agent
+
+    register_agent(f"faulty_{mode}", lambda: _Faulty(mode), overwrite=True)
+    env = H2HEnv(track, [scenario(opponent=f"faulty_{mode}")])
+    env.reset(seed=0)
+    for step in range(20):
+        _, _, term, trunc, info = env.step(np.array([0.0, 1.0]))
+        if term or trunc:
+            break
+    assert term and info["outcome"] == "opponent_fault" and step == 4
+    assert info["opponent_fault"]
+    env.reset(seed=1)  # the env is usable afterwards
+
+
+# -------------------------------------------------------------------- VecEnv
+def test_vecenv_matches_single_world_env(track):
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    scs = [scenario(s0=s, r_opp=line, alpha_opp=a, duration=1.0, seed=i)
+           for i, (s, line, a) in enumerate([(0.0, "left", 0.4), (20.0, "center", 0.6), (40.0, "right", 0.8)])]
+    venv = H2HVecEnv(track, n_envs=3, scenarios=scs, seed=0)
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    actions = np.stack([rng.uniform(-0.1, 0.1, (40, 3)), rng.uniform(1.0, 4.0, (40, 3))], -1)
+    vec_obs, vec_rew = [obs], []
+    for t in range(40):
+        obs, rew, dones, infos = venv.step(actions[t])
+        vec_obs.append(obs)
+        vec_rew.append(rew)
+    for k, sc in enumerate(scs):
+        env = H2HEnv(track, [sc])
+        o, _ = env.reset(seed=0)
+        np.testing.assert_array_equal(o, vec_obs[0][k])
+        for t in range(40):
+            o, r, term, trunc, _ = env.step(actions[t, k])
+            if term or trunc:
+                break
+            np.testing.assert_array_equal(o, vec_obs[t + 1][k])
+            assert r == pytest.approx(vec_rew[t][k], abs=1e-6)
+
+
+def test_vecenv_autoreset_each_world_on_its_own_step(track):
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    scs = [scenario(duration=d, seed=i) for i, d in enumerate((0.25, 0.5, 0.75))]
+    venv = H2HVecEnv(track, n_envs=3, scenarios=scs, seed=0)
+    venv.reset()
+    done_at = {}
+    for t in range(1, 31):
+        _, _, dones, infos = venv.step(np.tile([0.0, 0.5], (3, 1)))
+        for k in np.flatnonzero(dones):
+            done_at.setdefault(int(k), t)
+            assert infos[k]["TimeLimit.truncated"] and infos[k]["terminal_observation"].shape == (181,)
+    assert done_at == {0: 10, 1: 20, 2: 30}
