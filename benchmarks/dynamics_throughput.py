@@ -43,7 +43,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2000)
     args = parser.parse_args()
     print(f"numba {numba.__version__}, {numba.get_num_threads()} threads; 5 substeps x 5 ms, RK4")
-    print(f"{'worlds':>6} {'step_worlds':>12} {'kernel':>9} {'serial':>9} {'parallel':>9}  (us/call)")
+    header = ("worlds", "step_worlds", "kernel", "serial", "parallel")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (6, 12, 9, 9, 9))) + "  (us/call)")
     for n in (1, 16, 256):
         state, targets, params, buf, lat = _setup(n)
         common = (state, targets, params, buf, 2, 0.005, 5, False, lat)

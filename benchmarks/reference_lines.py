@@ -33,10 +33,10 @@ def throughput(curve: ClosedCurve, n: int = 200_000, hint: bool = False) -> floa
     rng = np.random.default_rng(0)
     s = rng.uniform(0, curve.length, n)
     xy = curve.to_cartesian(s, rng.uniform(-1.1, 1.1, n))
-    kw = {"s_hint": s + rng.normal(0, 0.3, n), "window": 2.0} if hint else {}
-    curve.project(xy[:100], **({k: v[:100] for k, v in kw.items() if k == "s_hint"} | {k: v for k, v in kw.items() if k == "window"}))
+    s_hint = s + rng.normal(0, 0.3, n) if hint else None
+    curve.project(xy[:100], s_hint=None if s_hint is None else s_hint[:100])  # numba warm-up
     t0 = time.perf_counter()
-    curve.project(xy, **kw)
+    curve.project(xy, s_hint=s_hint, window=2.0 if hint else None)
     return n / (time.perf_counter() - t0)
 
 

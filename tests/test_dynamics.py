@@ -341,12 +341,12 @@ def test_determinism_bit_identical(limited):
 
 
 def test_worlds_are_independent():
-    """World k of a 16-world batch (threaded kernel) equals world k run alone (serial)."""
-    batch, commands = _random_batch(16, seed=5)
+    """World k of a 40-world batch (threaded kernel) equals world k run alone (serial)."""
+    batch, commands = _random_batch(40, seed=5)
     ref_state, ref_params = batch.state.copy(), batch.params.copy()
     _run(batch, commands)
     assert np.ptp(batch.state[:, 0, d.V]) > 1.0  # the worlds really differ
-    for k in (0, 7, 15):
+    for k in (0, 17, 39):
         alone = Batch(1)
         alone.state[:] = ref_state[k:k + 1]
         alone.params[:] = ref_params[k:k + 1]
@@ -376,7 +376,8 @@ def test_step_worlds_rejects_bad_inputs():
     with pytest.raises(SimulationError, match="params"):
         d.step_worlds(b.state, b.targets, b.params[..., :5], b.buf, 2, DT, 1, False, b.lat)
     with pytest.raises(SimulationError, match="float64"):
-        d.step_worlds(b.state.astype(np.float32), b.targets, b.params, b.buf, 2, DT, 1, False, b.lat)
+        d.step_worlds(b.state.astype(np.float32), b.targets, b.params, b.buf, 2, DT, 1, False,
+                      b.lat)
     with pytest.raises(SimulationError, match="physics_dt"):
         d.step_worlds(b.state, b.targets, b.params, b.buf, 2, 0.0, 1, False, b.lat)
     with pytest.raises(SimulationError, match="n_substeps"):

@@ -7,13 +7,14 @@ own episode (outcome ``opponent_fault``); the run goes on.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
+from f1tenth_h2h.workers import process_pool
 
 
 @dataclass
@@ -58,8 +59,15 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
                      for i, a in enumerate(agents)])
 
 
-def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None) -> list[dict]:
-    """Run scenarios of one track together in a batched simulator; one record each."""
+def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
+              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None) -> list[dict]:
+    """Run scenarios of one track together in a batched simulator; one record each.
+
+    ``on_step(obs, actions, active)``, if given, sees every control step before it is
+    simulated: the ``(K, 2, ...)`` observations, the ``(K, 2, 2)`` actions about to be
+    applied and the ``(K,)`` mask of worlds whose episode is still running (arrays are
+    reused between steps: copy what you keep). Demonstration recording uses it.
+    """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
     from f1tenth_h2h.envs.opponents import OpponentPool
     from f1tenth_h2h.sim.simulator import SimConfig
@@ -87,6 +95,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         actions[:, 1], step_faults = opponents.act(list(scenarios), opp_obs)
         faults = [f or g for f, g in zip(faults, step_faults)]
         actions[done] = 0.0
+        if on_step is not None:
+            on_step(obs, actions, ~done)
         obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
@@ -145,7 +155,7 @@ def evaluate(
                 records[i] = rec
             bar.update(len(idx))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             futures = {pool.submit(run_chunk, ego, [scenarios[i] for i in idx], sim_config, ego_kwargs): idx
                        for idx in chunks}
             for fut in as_completed(futures):

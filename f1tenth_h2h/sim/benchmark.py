@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from f1tenth_h2h.sim.simulator import SimConfig, Simulator
+from f1tenth_h2h.sim.simulator import SimConfig, Simulator, numba_threads
 
 
 def _start_poses(track, n_worlds: int, rng: np.random.Generator) -> np.ndarray:
@@ -37,13 +37,13 @@ def steps_per_second(track, n_worlds: int, config: SimConfig, seconds: float = 2
         for _ in range(20):
             sim.step(actions)
         steps += 20
-        if steps % 400 == 0:  # keep cars on the track: back to the start now and then
+        if steps % 40 == 0:  # keep cars on the track: back to the start every second
             sim.reset(poses, speeds=2.0)
     return steps * n_worlds / (time.perf_counter() - start)
 
 
 def scan_microseconds(track, n_beams_stride: int = 1, repeats: int = 2000, seed: int = 0) -> float:
-    """Microseconds per single-car scan (one world, cars 3 m apart), amortised."""
+    """Microseconds per single-car scan on one thread (one world, cars 3 m apart), amortised."""
     from f1tenth_h2h.sim import collisions, lidar
 
     rng = np.random.default_rng(seed)
@@ -54,11 +54,12 @@ def scan_microseconds(track, n_beams_stride: int = 1, repeats: int = 2000, seed:
     corners = sim._corners
     collisions.car_corners(poses, sim._dims, corners)
     out = np.zeros((1, 2, cfg.n_beams), np.float32)
-    angles = cfg.beam_angles()
-    lidar.scan_worlds(poses, corners, sim.grid, angles, cfg.lidar.range_max, out)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        lidar.scan_worlds(poses, corners, sim.grid, angles, cfg.lidar.range_max, out)
+    beams = cfg.lidar.beam_view(n_beams_stride)
+    with numba_threads(1):
+        lidar.scan_worlds(poses, corners, sim.grid, beams, cfg.lidar.range_max, out)
+        start = time.perf_counter()
+        for _ in range(repeats):
+            lidar.scan_worlds(poses, corners, sim.grid, beams, cfg.lidar.range_max, out)
     return (time.perf_counter() - start) / repeats / 2 * 1e6
 
 

@@ -86,7 +86,7 @@ STEER_DEAD_BAND = 1e-4
 """|target − δ| [rad] under which the bang-bang steering controller rests."""
 
 _TWO_PI = 2.0 * math.pi
-_PARALLEL_MIN_WORLDS = 8  # below this, threads cost more than they save (see benchmarks/)
+_PARALLEL_MIN_WORLDS = 32  # fewer worlds: threads cost more than they save (see benchmarks)
 
 
 # --------------------------------------------------------------------------- constraints
@@ -189,7 +189,8 @@ def _rhs(s, sv_cmd, a_cmd, p, friction_limited):
                + mu * m / (I * (lr + lf)) * lf * C_Sf * (g * lr - a * h) * delta)
         d_beta = ((mu / (v ** 2 * (lr + lf)) * (C_Sr * (g * lf + a * h) * lr
                                                 - C_Sf * (g * lr - a * h) * lf) - 1) * r
-                  - mu / (v * (lr + lf)) * (C_Sr * (g * lf + a * h) + C_Sf * (g * lr - a * h)) * beta
+                  - mu / (v * (lr + lf)) * (C_Sr * (g * lf + a * h)
+                                            + C_Sf * (g * lr - a * h)) * beta
                   + mu / (v * (lr + lf)) * (C_Sf * (g * lr - a * h)) * delta)
     return (v * math.cos(beta + yaw), v * math.sin(beta + yaw), sv, a, r, d_r, d_beta)
 
@@ -374,4 +375,5 @@ def derivatives(state: np.ndarray, steering_velocity: float, acceleration: float
     if p.shape != (N_PARAMS,):
         raise SimulationError(f"params must have shape ({N_PARAMS},), got {p.shape}")
     t = (s[0], s[1], s[2], s[3], s[4], s[5], s[6])
-    return np.array(_rhs(t, float(steering_velocity), float(acceleration), p, bool(friction_limited)))
+    f = _rhs(t, float(steering_velocity), float(acceleration), p, bool(friction_limited))
+    return np.array(f)

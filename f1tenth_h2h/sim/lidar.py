@@ -213,25 +213,34 @@ def _scan_parallel(poses, corners, segments, x0, y0, cell, nx, ny, reach, start,
 def scan_one(px, py, yaw, other, grid, layout, range_max, o):
     """One scan from ``(px, py, yaw)`` into ``o`` (B,): walls of ``grid`` and the
     ``(4, 2)`` rectangle ``other`` (pass NaN corners for no other car)."""
+    table = grid.sensor
+    if range_max <= table.reach:
+        start, end = cell_range(table, px, py)
+        items = table.items
+    else:  # the table cannot serve this range: visit every segment
+        start, end = 0, grid.segments.shape[0]
+        items = np.arange(end).astype(np.int32)
+    _scan_core(px, py, yaw + layout.theta0, other, grid.segments, items, start, end,
+               layout.q, layout.lut, layout.lut_scale, layout.dx, layout.dy, range_max, o)
+
+
+# The helpers below take plain arrays, never the NamedTuples: reading a tuple's array
+# field inside a loop costs numba an atomic reference-count update per iteration.
+@nb.njit(cache=True)
+def _scan_core(px, py, ang, other, seg, items, start, end, q, lut, lut_scale, bdx, bdy, range_max, o):
     o[:] = range_max
-    ang = yaw + layout.theta0
     c, s = math.cos(ang), math.sin(ang)
-    seg = grid.segments
     r2 = range_max * range_max
-    if range_max <= grid.sensor.reach:
-        start, end = cell_range(grid.sensor, px, py)
-        for k in range(start, end):
-            j = grid.sensor.items[k]
-            _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, layout, o)
-    else:
-        for j in range(seg.shape[0]):
-            _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, layout, o)
+    for k in range(start, end):
+        j = items[k]
+        _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, q, lut, lut_scale, bdx, bdy, o)
     for e in range(4):
         f = (e + 1) % 4
-        _sweep(other[e, 0], other[e, 1], other[f, 0], other[f, 1], px, py, c, s, r2, layout, o)
+        _sweep(other[e, 0], other[e, 1], other[f, 0], other[f, 1], px, py, c, s, r2,
+               q, lut, lut_scale, bdx, bdy, o)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _pseudo_angle(x, y):
     """Monotone stand-in for atan2(y, x) mod 2π, in [0, 4) (quadrant + diamond fraction)."""
     if y >= 0.0:
@@ -243,28 +252,26 @@ def _pseudo_angle(x, y):
     return 3.0 + x / (x - y)
 
 
-@nb.njit(cache=True, inline="always")
-def _first_at_least(layout, v):
+@nb.njit(cache=True)
+def _first_at_least(q, lut, lut_scale, v):
     """Index of the first beam with ``q ≥ v`` (``v`` in [0, 4])."""
-    i = layout.lut[int(v * layout.lut_scale)]
-    q = layout.q
+    i = lut[int(v * lut_scale)]
     while i < q.shape[0] and q[i] < v:
         i += 1
     return i
 
 
-@nb.njit(cache=True, inline="always")
-def _first_above(layout, v):
+@nb.njit(cache=True)
+def _first_above(q, lut, lut_scale, v):
     """Index of the first beam with ``q > v`` (``v`` in [0, 4])."""
-    i = layout.lut[int(v * layout.lut_scale)]
-    q = layout.q
+    i = lut[int(v * lut_scale)]
     while i < q.shape[0] and q[i] <= v:
         i += 1
     return i
 
 
-@nb.njit(cache=True, inline="always")
-def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, layout, o):
+@nb.njit(cache=True)
+def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, q, lut, lut_scale, bdx, bdy, o):
     """Intersect world segment g with the beams it spans; keep the nearest hits in ``o``."""
     # segment in the frame of the sensor rotated to the first beam (beam offsets = angles)
     tx, ty = gx0 - px, gy0 - py
@@ -281,12 +288,8 @@ def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, layout, o):
             return
     cross = ax * by - ay * bx
     if abs(cross) <= _COLLINEAR * math.sqrt(ex * ex + ey * ey):
-        if ax * bx + ay * by <= 0.0:
-            return  # the sensor lies on the segment (inside a wall)
-        nx_, ny_ = (ax, ay) if da <= db else (bx, by)
-        r = math.sqrt(min(da, db))
-        q0 = _pseudo_angle(nx_, ny_)
-        _visit_point(q0 - _PAD, q0 + _PAD, r, layout, o)
+        if ax * bx + ay * by > 0.0:  # else the sensor lies on the segment (inside a wall)
+            _sweep_point(ax, ay, bx, by, da, db, q, lut, lut_scale, o)
         return
     if cross > 0.0:
         lo, hi = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
@@ -299,15 +302,15 @@ def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, layout, o):
     if lo < 0.0:
         lo += 4.0
         hi += 4.0
-    _visit(_first_at_least(layout, lo), _first_above(layout, min(hi, 4.0)), ax, ay, ex, ey, cross, layout, o)
+    i0 = _first_at_least(q, lut, lut_scale, lo)
+    _visit(i0, _first_above(q, lut, lut_scale, min(hi, 4.0)), ax, ay, ex, ey, cross, bdx, bdy, o)
     if hi > 4.0:
-        _visit(0, _first_above(layout, hi - 4.0), ax, ay, ex, ey, cross, layout, o)
+        _visit(0, _first_above(q, lut, lut_scale, hi - 4.0), ax, ay, ex, ey, cross, bdx, bdy, o)
 
 
-@nb.njit(cache=True, inline="always")
-def _visit(i0, i1, ax, ay, ex, ey, cross, layout, o):
+@nb.njit(cache=True)
+def _visit(i0, i1, ax, ay, ex, ey, cross, bdx, bdy, o):
     """Beams ``i0 ≤ i < i1`` against segment ``a + u·e``; edge beams check ``u ∈ [0, 1]``."""
-    bdx, bdy = layout.dx, layout.dy
     for i in range(i0, i1):
         dx, dy = bdx[i], bdy[i]
         den = dx * ey - dy * ex
@@ -322,16 +325,21 @@ def _visit(i0, i1, ax, ay, ex, ey, cross, layout, o):
             o[i] = t
 
 
-@nb.njit(cache=True, inline="always")
-def _visit_point(lo, hi, r, layout, o):
-    """Beams whose pseudo-angle lies in [lo, hi] (may wrap) hit at range ``r``."""
+@nb.njit(cache=True)
+def _sweep_point(ax, ay, bx, by, da, db, q, lut, lut_scale, o):
+    """A segment collinear with the sensor: the beams through its nearer end point hit there."""
+    if da <= db:
+        q0, r = _pseudo_angle(ax, ay), math.sqrt(da)
+    else:
+        q0, r = _pseudo_angle(bx, by), math.sqrt(db)
+    lo, hi = q0 - _PAD, q0 + _PAD
     if lo < 0.0:
         lo += 4.0
         hi += 4.0
-    for i in range(_first_at_least(layout, lo), _first_above(layout, min(hi, 4.0))):
+    for i in range(_first_at_least(q, lut, lut_scale, lo), _first_above(q, lut, lut_scale, min(hi, 4.0))):
         o[i] = min(o[i], r)
     if hi > 4.0:
-        for i in range(0, _first_above(layout, hi - 4.0)):
+        for i in range(0, _first_above(q, lut, lut_scale, hi - 4.0)):
             o[i] = min(o[i], r)
 
 

@@ -66,7 +66,8 @@ class VehicleParams:
     def __post_init__(self) -> None:
         values = asdict(self)
         for name, value in values.items():
-            if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool):
+            real = isinstance(value, (int, float, np.floating, np.integer))
+            if not real or isinstance(value, bool):
                 raise ValueError(f"VehicleParams.{name} must be a real number, got {value!r}")
             if not math.isfinite(value):
                 raise ValueError(f"VehicleParams.{name} must be finite, got {value!r}")
@@ -135,7 +136,8 @@ def validate_param_array(params: np.ndarray, n_worlds: int | None = None) -> np.
     finite = np.isfinite(flat)
     if not finite.all():
         k, j = np.argwhere(~finite)[0]
-        raise ValueError(f"params[{k // 2}, {k % 2}] field {PARAM_NAMES[j]} is not finite: {flat[k, j]}")
+        raise ValueError(
+            f"params[{k // 2}, {k % 2}] field {PARAM_NAMES[j]} is not finite: {flat[k, j]}")
     problem = _first_problem(flat)
     if problem is not None:
         k, msg = problem
@@ -190,10 +192,14 @@ def randomize_params(
     stay unchanged unless named. ``0 <= s < 1``.
     """
     base = base if base is not None else VehicleParams()
-    spread = {n: scale for n in DEFAULT_RANDOMIZED} if not isinstance(scale, Mapping) else dict(scale)
+    if isinstance(scale, Mapping):
+        spread = dict(scale)
+    else:
+        spread = {n: scale for n in DEFAULT_RANDOMIZED}
     for name, s in spread.items():
         if name not in PARAM_NAMES:
-            raise ValueError(f"randomize_params: unknown field {name!r}; valid fields: {', '.join(PARAM_NAMES)}")
+            raise ValueError(f"randomize_params: unknown field {name!r}; "
+                             f"valid fields: {', '.join(PARAM_NAMES)}")
         if not (isinstance(s, (int, float)) and 0.0 <= s < 1.0):
             raise ValueError(f"randomize_params: scale for {name!r} must be in [0, 1), got {s!r}")
     out = stack_params(base, n_worlds)

@@ -13,8 +13,10 @@ a change of data, not code.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from f1tenth_h2h.errors import SimulationError
@@ -27,6 +29,9 @@ N_CARS = 2
 NO_COLLISION, WALL, CAR = 0, 1, 2
 COLLISION_KINDS = {NO_COLLISION: None, WALL: "wall", CAR: "car"}
 """Codes of `StepResult.collision` and the kind names reported to users."""
+
+PARALLEL_MIN_WORLDS = 8
+"""Below this many worlds the kernels run on one thread (see `SimConfig.threads`)."""
 
 STEER_LIMIT = 0.4189
 SPEED_LIMITS = (-5.0, 17.9)
@@ -45,6 +50,9 @@ class SimConfig:
         lidar: beam layout, range, noise and dropout of the scanner.
         beam_stride: compute every ``beam_stride``-th beam only (8 → 180 of 1440 beams).
         collisions: check car–wall and car–car collisions after every control step.
+        threads: numba threads for the kernels; ``None`` uses one thread below
+            `PARALLEL_MIN_WORLDS` worlds (a parallel launch costs more than it saves
+            there, and much more on a loaded machine) and all cores above.
     """
 
     control_dt: float = 0.025
@@ -54,6 +62,7 @@ class SimConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     beam_stride: int = 1
     collisions: bool = True
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         if not self.physics_dt > 0 or not self.control_dt > 0:
@@ -158,6 +167,9 @@ class Simulator:
         self._car_hit = np.zeros(n, dtype=np.bool_)
         self._collision = np.zeros((n, N_CARS), dtype=np.int8)
         self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
+        self._threads = self.config.threads or (
+            numba.config.NUMBA_NUM_THREADS if n >= PARALLEL_MIN_WORLDS else 1
+        )
 
     @classmethod
     def from_track(cls, track, n_worlds: int = 1, **kwargs) -> "Simulator":
@@ -201,7 +213,8 @@ class Simulator:
         if seed is not None:
             for k, s in zip(idx, np.random.SeedSequence(seed).spawn(len(idx))):
                 self._rngs[k] = np.random.default_rng(s)
-        self._sense()
+        with numba_threads(self._threads):
+            self._sense()
         return self._result()
 
     # ------------------------------------------------------------------- step
@@ -216,13 +229,14 @@ class Simulator:
         np.clip(actions[..., 0], -STEER_LIMIT, STEER_LIMIT, out=self._targets[..., 0])
         np.clip(actions[..., 1], *SPEED_LIMITS, out=self._targets[..., 1])
         cfg = self.config
-        dynamics.step_worlds(
-            self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay,
-            cfg.physics_dt, cfg.n_substeps, cfg.friction_limited, self._lat_acc,
-        )
+        with numba_threads(self._threads):
+            dynamics.step_worlds(
+                self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay,
+                cfg.physics_dt, cfg.n_substeps, cfg.friction_limited, self._lat_acc,
+            )
+            self._sense()
         np.maximum(self.peak_lat_acc, self._lat_acc, out=self.peak_lat_acc)
         self.time += cfg.control_dt
-        self._sense()
         return self._result()
 
     def _check_actions(self, actions: np.ndarray) -> None:
@@ -270,6 +284,20 @@ class Simulator:
     def scan(self) -> np.ndarray:
         """The latest ``(N, 2, B)`` scans."""
         return self._scans
+
+
+@contextmanager
+def numba_threads(n: int):
+    """Run numba kernels on ``n`` threads inside the block."""
+    previous = numba.get_num_threads()
+    if n == previous:
+        yield
+        return
+    numba.set_num_threads(n)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 def dynamics_param(name: str) -> int:

@@ -47,6 +47,8 @@ def _filleted_outline(
     turn = np.arctan2(u_in[:, 0] * u[:, 1] - u_in[:, 1] * u[:, 0], np.sum(u_in * u, axis=1))
     tan_half = np.tan(np.abs(turn) / 2)
     radius = rng.uniform(min_radius, max_radius, len(poly))
+    # a slight change of direction becomes a sweeping bend (>= 2 m of arc), not a flick
+    radius = np.maximum(radius, 2.0 / np.maximum(np.abs(turn), 1e-6))
     tangent = radius * tan_half
     # shrink arcs that do not fit on an edge (edge i carries vertex i's and i+1's tangents)
     need = tangent + np.roll(tangent, -1)
@@ -76,8 +78,8 @@ def _start_index(curvature: np.ndarray, ds: float) -> int:
     """Index in the middle of the longest nearly straight stretch (the start/finish line)."""
     window = max(1, int(round(2.0 / ds)))
     kernel = np.ones(window) / window
-    padded = np.concatenate([curvature[-window:], curvature, curvature[:window]])
-    smooth = np.abs(np.convolve(padded, kernel, mode="same"))[window:-window]
+    padded = np.abs(np.concatenate([curvature[-window:], curvature, curvature[:window]]))
+    smooth = np.convolve(padded, kernel, mode="same")[window:-window]
     straight = smooth < max(0.02, float(np.quantile(smooth, 0.2)))
     if straight.all():
         return 0

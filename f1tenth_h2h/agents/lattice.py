@@ -1,0 +1,493 @@
+"""The map-based lattice-planner expert that records the demonstrations (paper §III-B).
+
+Every control step the planner samples candidate local trajectories around the
+*center* reference line, one per (lateral offset, speed scale) pair, drops the
+dynamically infeasible ones, and drives the cheapest with Pure Pursuit.
+
+**The paper's part** (SPEC §5 "Lattice expert"): the cost, minimised over candidates,
+
+``J = (1/N)·Σ_i (1 − v_i/v_max) + λ_c · max_i [max(0, 1 − d_i/d_c)]²``
+
+with ``N = 6`` points 0.1 s apart, ``v_max = 7.5`` m/s, ``d_c = 0.5`` m, ``λ_c = 5``,
+``d_i`` the distance from point ``i`` to the nearest LiDAR return (every beam whose
+range is below ``range_max``; walls count, as they do in the scan), speed scales
+0.1…1.0 in 19 steps of the line's speed profile, Pure Pursuit tracking.
+
+**Design choices** (the paper leaves them open):
+
+* Offsets: 11 over ±0.75 m (the authors' release uses ±1.25 m on wider tracks).
+  Our tracks are 2.2 m wide: a car (half width 0.155 m) at 0.75 m keeps ~0.2 m to
+  the wall, and the wall term of ``J`` already makes offsets past ~0.6 m costly.
+* Lateral motion is a quintic ``d(Δs)`` in *arc length* from the current
+  ``(d, d' = (1 − κd)·tan Δψ, d'' = 0)`` to ``(offset, 0, 0)`` over
+  ``L = clip(T_lat·v, L_min, L_max)`` metres (Frenet-optimal-trajectory style, the
+  "low speed" form): unlike ``d(t)`` its geometry stays finite at a standing start,
+  so the curvature check means something at every speed.
+* Longitudinal: from the current speed, each 0.1 s step moves toward
+  ``scale × profile(s)`` by at most the profile's own acceleration/braking limits
+  (5 / 7 m/s²); the car advances ``v·dt`` along the candidate path.
+* Feasibility: path curvature (Werling's Frenet formula) ≤ ``tan(0.4189)/0.33``
+  ≈ 1.35 1/m along the transition; ``v_i²·|κ_i| ≤ a_lat`` at the cost points
+  (default μg, the limit the speed profile is built with, plus 10 %); the car's
+  edge (half width + 0.05 m) stays inside the nominal track corridor. If nothing is
+  feasible (a state already outside the limits) the cheapest candidate overall is
+  taken and counted in ``infeasible_steps``.
+* Ties: ``J`` is compared after adding ``2e-3·|offset| + 1e-3·|offset − last|``
+  (m⁻¹), far below one speed step of the cost. It breaks exact ties only: back to
+  the reference line when the way is clear (as the paper's expert does), and no
+  left/right flip-flop around a centred obstacle.
+* The commanded speed is ``scale × profile(s)`` at the car, so with a clear track the
+  expert is exactly Pure Pursuit on the center line at the full profile.
+
+As in the paper the planner treats the scan as static ("forward-only"): a car
+alongside is not predicted, so the expert may cut back in early and sideswipe. No
+opponent model or extra rule is added.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numba import njit
+
+from f1tenth_h2h.agents.base import SPEED_MAX, STEER_LIMIT
+from f1tenth_h2h.agents.observation import scan_angles
+from f1tenth_h2h.errors import AgentError
+
+if TYPE_CHECKING:
+    from f1tenth_h2h.track.reference import ReferenceLine
+    from f1tenth_h2h.track.track import Track
+
+N_POINTS = 6
+"""Cost points per candidate (paper)."""
+POINT_DT = 0.1
+"""Seconds between cost points (paper)."""
+V_MAX = 7.5
+"""Speed normalising the progress term, m/s (paper)."""
+D_C = 0.5
+"""Clearance below which a point is penalised, m (paper)."""
+LAMBDA_C = 5.0
+"""Weight of the clearance term (paper)."""
+DEFAULT_OFFSETS = tuple(np.round(np.linspace(-0.75, 0.75, 11), 6))
+"""Target lateral offsets from the center line, m (left positive)."""
+DEFAULT_SPEED_SCALES = tuple(np.round(np.linspace(0.1, 1.0, 19), 6))
+"""Terminal speed as a fraction of the line's profile (authors' release)."""
+
+_HINT_WINDOW = 2.0  # m searched around last step's s (a car moves < 0.5 m per step)
+_LOST = 1.5  # m off the line after a windowed search → global search (e.g. a world reset)
+_GEOM_SAMPLES = 10  # curvature/corridor samples along the lateral transition
+# table columns
+_X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
+# params vector
+(_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
+ _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP) = range(21)
+
+
+def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
+                 d_c: float = D_C, lambda_c: float = LAMBDA_C) -> np.ndarray:
+    """The paper's cost ``J`` of candidates, numpy reference of what the planner computes.
+
+    Args:
+        speeds: ``(..., N)`` projected speeds ``v_i`` at the cost points, m/s.
+        clearances: ``(..., N)`` distance ``d_i`` from each point to the nearest obstacle, m.
+
+    Returns:
+        ``(...)`` ``mean(1 − v_i/v_max) + λ_c·max_i max(0, 1 − d_i/d_c)²``.
+    """
+    v = np.asarray(speeds, dtype=float)
+    d = np.asarray(clearances, dtype=float)
+    progress = np.mean(1.0 - v / v_max, axis=-1)
+    return progress + lambda_c * np.max(np.maximum(0.0, 1.0 - d / d_c) ** 2, axis=-1)
+
+
+# --- numba kernels -----------------------------------------------------------------------
+@njit(cache=True)
+def _row(table, ds, s):
+    """Row ``x, y, nx, ny, κ, v, room_l, room_r`` of the periodic ``table`` at arc length ``s`` (linear)."""
+    n = table.shape[0]
+    u = s / ds
+    fi = math.floor(u)
+    t = u - fi
+    i0 = int(fi) % n
+    i1 = (i0 + 1) % n
+    a = table[i0]
+    c = table[i1]
+    r = 1.0 - t
+    return (a[0] * r + c[0] * t, a[1] * r + c[1] * t, a[2] * r + c[2] * t, a[3] * r + c[3] * t,
+            a[4] * r + c[4] * t, a[5] * r + c[5] * t, a[6] * r + c[6] * t, a[7] * r + c[7] * t)
+
+
+@njit(cache=True)
+def _lateral(x, d0, big_d1, b):
+    """Quintic ``d(x)`` on ``x ∈ [0, 1]`` and its first two x-derivatives (d''(0) = 0 start)."""
+    if x >= 1.0:
+        return d0 + big_d1 + b, 0.0, 0.0
+    a3 = 10.0 * b + 4.0 * big_d1
+    a4 = -15.0 * b - 7.0 * big_d1
+    a5 = 6.0 * b + 3.0 * big_d1
+    x2 = x * x
+    d = d0 + big_d1 * x + x2 * x * (a3 + x * (a4 + x * a5))
+    d1 = big_d1 + x2 * (3.0 * a3 + x * (4.0 * a4 + 5.0 * x * a5))
+    d2 = x * (6.0 * a3 + x * (12.0 * a4 + 20.0 * x * a5))
+    return d, d1, d2
+
+
+@njit(cache=True)
+def _path_curvature(kr, d, dp, dpp):
+    """Curvature of a path ``d(s)`` beside a line of curvature ``kr`` (Werling, κ_r' ≈ 0)."""
+    q = 1.0 - kr * d
+    if q < 1e-3:
+        return 1e6
+    tan_t = dp / q
+    cos_t = q / math.sqrt(q * q + dp * dp)
+    return ((dpp + kr * dp * tan_t) * cos_t * cos_t / q + kr) * cos_t / q
+
+
+@njit(cache=True)
+def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
+    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car."""
+    n = scan.shape[0]
+    cy_ = math.cos(yaw)
+    sy_ = math.sin(yaw)
+    px = np.empty(n)
+    py = np.empty(n)
+    pc = np.empty(n, np.int64)
+    m = 0
+    half = 0.5 * g * cell
+    for b in range(n):
+        r = scan[b]
+        if not (r < rmax) or r > reach:
+            continue
+        ca = cos_a[b] * cy_ - sin_a[b] * sy_
+        sa = sin_a[b] * cy_ + cos_a[b] * sy_
+        lx = r * ca
+        ly = r * sa
+        ix = int(math.floor((lx + half) / cell))
+        iy = int(math.floor((ly + half) / cell))
+        if ix < 0 or iy < 0 or ix >= g or iy >= g:
+            continue
+        px[m] = x + lx
+        py[m] = y + ly
+        pc[m] = iy * g + ix
+        m += 1
+    start = np.zeros(g * g + 1, np.int64)
+    for k in range(m):
+        start[pc[k] + 1] += 1
+    for c in range(g * g):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    ox = np.empty(m)
+    oy = np.empty(m)
+    for k in range(m):
+        j = fill[pc[k]]
+        ox[j] = px[k]
+        oy[j] = py[k]
+        fill[pc[k]] += 1
+    return ox, oy, start
+
+
+@njit(cache=True)
+def _clearance(qx, qy, x, y, ox, oy, start, cell, g, d_c):
+    """Distance from world point ``q`` to the nearest binned obstacle, capped at ``d_c``."""
+    half = 0.5 * g * cell
+    ix = int(math.floor((qx - x + half) / cell))
+    iy = int(math.floor((qy - y + half) / cell))
+    best = d_c * d_c
+    for jy in range(iy - 1, iy + 2):
+        if jy < 0 or jy >= g:
+            continue
+        for jx in range(ix - 1, ix + 2):
+            if jx < 0 or jx >= g:
+                continue
+            c = jy * g + jx
+            for k in range(start[c], start[c + 1]):
+                dx = ox[k] - qx
+                dy = oy[k] - qy
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best = d2
+    return math.sqrt(best)
+
+
+@njit(cache=True)
+def _plan(table, ds, offsets, scales, p, x, y, yaw, v0, s0, d0, last, scan, cos_a, sin_a,
+          n_points, speed_term, clear_term, feasible):
+    """Plan one car: fill the ``(O, S)`` cost terms and feasibility; return the action and choice."""
+    n_off = offsets.shape[0]
+    n_sc = scales.shape[0]
+    v0 = max(v0, 0.0)
+    dt = p[_P_DT]
+    d_c = p[_P_DC]
+    vmax = p[_P_VMAX]
+    row0 = _row(table, ds, s0)
+    tx = row0[_NY]
+    ty = -row0[_NX]
+    dpsi = math.atan2(math.sin(yaw) * tx - math.cos(yaw) * ty, math.cos(yaw) * tx + math.sin(yaw) * ty)
+    dpsi = min(max(dpsi, -1.0), 1.0)
+    kr0 = row0[_KAPPA]
+    dp0 = (1.0 - kr0 * d0) * math.tan(dpsi)
+    lat_len = min(max(p[_P_TLAT] * v0, p[_P_LMIN]), p[_P_LMAX])
+    big_d1 = dp0 * lat_len
+    # obstacles: every point any candidate reaches lies within `reach - d_c` of the car
+    vtop = max(v0, p[_P_VCAP])
+    reach = vtop * dt * n_points + 2.0 + d_c
+    g = int(math.ceil(2.0 * reach / d_c)) + 2
+    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p[_P_RMAX], reach, d_c, g)
+    # geometric checks per offset along the transition
+    geo_ok = np.ones(n_off, np.bool_)
+    for j in range(n_off):
+        b = offsets[j] - d0 - big_d1
+        for m in range(1, _GEOM_SAMPLES + 1):
+            xs = m / _GEOM_SAMPLES
+            d, d1, d2 = _lateral(xs, d0, big_d1, b)
+            row = _row(table, ds, s0 + xs * lat_len)
+            kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
+            if abs(kap) > p[_P_KMAX] or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]:
+                geo_ok[j] = False
+                break
+    best = 1e300
+    best_any = 1e300
+    bj, bk, aj, ak = -1, -1, 0, 0
+    for k in range(n_sc):
+        for j in range(n_off):
+            b = offsets[j] - d0 - big_d1
+            v = v0
+            sd = 0.0
+            acc = 0.0
+            dmin = d_c
+            ok = geo_ok[j]
+            for i in range(n_points):
+                row = _row(table, ds, s0 + sd)
+                target = scales[k] * row[_SPEED]
+                v = v + min(max(target - v, -p[_P_ADEC] * dt), p[_P_AACC] * dt)
+                xs = sd / lat_len
+                d, d1, _ = _lateral(xs, d0, big_d1, b)
+                q = 1.0 - row[_KAPPA] * d
+                dp = d1 / lat_len
+                sd += v * dt / math.sqrt(max(q * q + dp * dp, 1e-6))
+                acc += 1.0 - v / vmax
+                row = _row(table, ds, s0 + sd)
+                d, d1, d2 = _lateral(sd / lat_len, d0, big_d1, b)
+                qx = row[_X] + row[_NX] * d
+                qy = row[_Y] + row[_NY] * d
+                dmin = min(dmin, _clearance(qx, qy, x, y, ox, oy, start, d_c, g, d_c))
+                if ok:
+                    kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
+                    if (v * v * abs(kap) > p[_P_ALAT] or abs(kap) > p[_P_KMAX]
+                            or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]):
+                        ok = False
+            pen = max(0.0, 1.0 - dmin / d_c)
+            speed_term[j, k] = acc / n_points
+            clear_term[j, k] = p[_P_LAMBDA] * pen * pen
+            feasible[j, k] = ok
+            key = (speed_term[j, k] + clear_term[j, k] + p[_P_EPS_C] * abs(offsets[j])
+                   + p[_P_EPS_S] * abs(offsets[j] - last))
+            if ok and key < best:
+                best, bj, bk = key, j, k
+            if key < best_any:
+                best_any, aj, ak = key, j, k
+    fallback = bj < 0
+    if fallback:
+        bj, bk = aj, ak
+    # Pure Pursuit on the chosen path
+    ld = min(max(p[_P_LD0] + p[_P_LDGAIN] * v0, p[_P_LD0]), p[_P_LDMAX])
+    d, _, _ = _lateral(ld / lat_len, d0, big_d1, offsets[bj] - d0 - big_d1)
+    row = _row(table, ds, s0 + ld)
+    gx = row[_X] + row[_NX] * d - x
+    gy = row[_Y] + row[_NY] * d - y
+    alpha = math.atan2(gy, gx) - yaw
+    dist = max(math.hypot(gx, gy), 1e-6)
+    steer = math.atan(2.0 * p[_P_WB] * math.sin(alpha) / dist)
+    steer = min(max(steer, -p[_P_STEER]), p[_P_STEER])
+    speed = min(scales[bk] * row0[_SPEED], p[_P_VCAP])
+    return steer, speed, bj, bk, fallback
+
+
+@njit(cache=True)
+def _plan_batch(table, ds, offsets, scales, p, pose, v0, s0, d0, last, scans, cos_a, sin_a,
+                n_points, speed_term, clear_term, feasible, out, choice, fallback):
+    for w in range(pose.shape[0]):
+        steer, speed, bj, bk, fb = _plan(table, ds, offsets, scales, p, pose[w, 0], pose[w, 1],
+                                         pose[w, 2], v0[w], s0[w], d0[w], last[w], scans[w], cos_a, sin_a,
+                                         n_points, speed_term[w], clear_term[w], feasible[w])
+        out[w, 0] = steer
+        out[w, 1] = speed
+        choice[w, 0] = bj
+        choice[w, 1] = bk
+        fallback[w] = fb
+
+
+# --- the agent ---------------------------------------------------------------------------
+def _reference_table(reference: Any, track: "Track | None", corridor: float) -> np.ndarray:
+    """``(K, 8)`` per-sample ``x, y, nx, ny, κ, v_profile, room_left, room_right`` of the line."""
+    curve = reference.curve
+    speed = np.asarray(reference.speed_at(curve.s), dtype=float)
+    if track is not None:
+        s_c, d_c = track.centerline.project(curve.xy)
+        wl, wr = track.widths_at(s_c)
+        room_l, room_r = wl - d_c, wr + d_c
+    else:
+        room_l = room_r = np.full(len(curve.s), float(corridor))
+    table = np.column_stack([curve.xy, curve.normal, curve.curvature, speed, room_l, room_r])
+    return np.ascontiguousarray(table, dtype=np.float64)
+
+
+class LatticePlanner:
+    """The paper's lattice-planner expert; see the module docstring for the method.
+
+    Args:
+        track: a :class:`~f1tenth_h2h.track.track.Track`; its ``line`` reference line
+            is followed and its widths bound the corridor.
+        line: reference line name (the paper uses ``"center"``).
+        lidar: the ``LidarConfig`` (beam layout and ``range_max``); a scan with fewer
+            beams than ``lidar.n_beams`` is read as its beam view (every k-th beam).
+        offsets: target lateral offsets, m (left positive).
+        speed_scales: terminal speed as fractions of the profile (≤ 1 follows the paper).
+        lateral_time: ``T_lat``, s; the transition length is ``clip(T_lat·v, L_min, L_max)``.
+        lateral_length: ``(L_min, L_max)`` of the transition, m.
+        a_lat: lateral acceleration limit, m/s² (default 1.1·μg).
+        accel, brake: longitudinal limits of the speed projection, m/s².
+        wheelbase: m; with ``STEER_LIMIT`` it sets the curvature limit.
+        edge_margin: kept between the car's side and the nominal track edge, m.
+        half_width: car half width, m.
+        lookahead: Pure Pursuit ``(min m, gain s, max m)`` on the chosen path.
+        speed_cap: top speed command, m/s.
+        reference: a ready reference line instead of ``track`` + ``line``; the
+            corridor is then ``±corridor`` metres.
+        corridor: half width of the corridor without a track, m.
+
+    Attributes:
+        last_plan: details of the latest call (offsets, speed scales, ``speed_term``,
+            ``clear_term``, ``feasible`` of shape ``(K, O, S)``, ``choice (K, 2)``).
+        infeasible_steps: car-steps where no candidate was feasible.
+    """
+
+    batched = True
+    name = "lattice"
+
+    def __init__(
+        self,
+        track: "Track | None" = None,
+        *,
+        line: str = "center",
+        lidar: Any = None,
+        offsets: tuple[float, ...] = DEFAULT_OFFSETS,
+        speed_scales: tuple[float, ...] = DEFAULT_SPEED_SCALES,
+        lateral_time: float = 1.0,
+        lateral_length: tuple[float, float] = (2.0, 8.0),
+        a_lat: float | None = None,
+        accel: float | None = None,
+        brake: float | None = None,
+        wheelbase: float = 0.33,
+        edge_margin: float = 0.05,
+        half_width: float = 0.155,
+        lookahead: tuple[float, float, float] = (0.6, 0.15, 2.0),
+        speed_cap: float | None = None,
+        reference: "ReferenceLine | Any | None" = None,
+        corridor: float = 1.1,
+    ) -> None:
+        from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
+
+        if reference is None:
+            if track is None:
+                raise AgentError("LatticePlanner needs a track (and a line name) or a reference line")
+            try:
+                reference = track.reference_line(line)
+            except KeyError as err:
+                raise AgentError(f"LatticePlanner: {err.args[0]}") from err
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.float64).reshape(-1)
+        self.speed_scales = np.ascontiguousarray(speed_scales, dtype=np.float64).reshape(-1)
+        if self.offsets.size == 0 or not np.isfinite(self.offsets).all():
+            raise AgentError(f"LatticePlanner offsets must be a non-empty list of finite metres, got {offsets!r}")
+        if self.speed_scales.size == 0 or not ((self.speed_scales > 0) & (self.speed_scales <= 1.5)).all():
+            raise AgentError(f"LatticePlanner speed_scales must lie in (0, 1.5], got {speed_scales!r}")
+        a_lat = 1.1 * MU * 9.81 if a_lat is None else a_lat
+        accel = A_ACCEL if accel is None else accel
+        brake = A_BRAKE if brake is None else brake
+        lo_len, hi_len = lateral_length
+        positive = dict(lateral_time=lateral_time, a_lat=a_lat, accel=accel, brake=brake, wheelbase=wheelbase,
+                        corridor=corridor, lateral_length_min=lo_len)
+        for key, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise AgentError(f"LatticePlanner {key} must be a positive number, got {value!r}")
+        if not lo_len <= hi_len:
+            raise AgentError(f"LatticePlanner lateral_length must be (min, max) with min <= max, got {lateral_length!r}")
+        if len(lookahead) != 3 or not 0 < lookahead[0] <= lookahead[2] or lookahead[1] < 0:
+            raise AgentError(f"LatticePlanner lookahead must be (min > 0, gain >= 0, max >= min), got {lookahead!r}")
+        self.reference = reference
+        self.line = getattr(reference, "name", line)
+        self._curve = reference.curve
+        self._table = _reference_table(reference, track, corridor)
+        self._lidar = lidar
+        range_max = float(getattr(lidar, "range_max", 10.0))
+        cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
+        self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
+                                math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
+                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap], dtype=np.float64)
+        self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._hint: np.ndarray | None = None
+        self._last: np.ndarray | None = None
+        self.last_plan: dict[str, np.ndarray] = {}
+        self.infeasible_steps = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the arc-length hints and the previous choice (deterministic; ``seed`` unused)."""
+        self._hint = None
+        self._last = None
+        self.infeasible_steps = 0
+
+    def _beams(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if n not in self._angles:
+            lid = self._lidar
+            fov = float(getattr(lid, "fov", 2.0 * math.pi))
+            layout = str(getattr(lid, "layout", "circle"))
+            ang = scan_angles(n, fov, layout, getattr(lid, "n_beams", None))
+            self._angles[n] = (np.ascontiguousarray(np.cos(ang)), np.ascontiguousarray(np.sin(ang)))
+        return self._angles[n]
+
+    def _frenet(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        curve = self._curve
+        if self._hint is None or len(self._hint) != len(xy):
+            s, d = curve.project(xy)
+            return np.asarray(s, dtype=float), np.asarray(d, dtype=float)
+        s, d = curve.project(xy, s_hint=self._hint, window=_HINT_WINDOW)
+        s, d = np.array(s, dtype=float), np.array(d, dtype=float)
+        lost = np.abs(d) > _LOST
+        if lost.any():
+            s[lost], d[lost] = curve.project(xy[lost])
+        return s, d
+
+    def act_batch(self, obs: dict) -> np.ndarray:
+        """``(K, 2)`` actions from ``obs["pose"] (K, 3)``, ``obs["speed"] (K, 1)``, ``obs["scan"] (K, B)``."""
+        pose = np.ascontiguousarray(obs["pose"], dtype=np.float64).reshape(-1, 3)
+        k = len(pose)
+        speed = np.ascontiguousarray(obs["speed"], dtype=np.float64).reshape(k)
+        scans = np.ascontiguousarray(obs["scan"], dtype=np.float64)
+        if scans.ndim != 2 or len(scans) != k:
+            raise AgentError(f"LatticePlanner.act_batch expects scans of shape ({k}, B), got {scans.shape}")
+        s, d = self._frenet(pose[:, :2])
+        self._hint = s
+        last = np.zeros(k) if self._last is None or len(self._last) != k else self._last
+        cos_a, sin_a = self._beams(scans.shape[1])
+        n_o, n_s = len(self.offsets), len(self.speed_scales)
+        speed_term = np.empty((k, n_o, n_s))
+        clear_term = np.empty((k, n_o, n_s))
+        feasible = np.empty((k, n_o, n_s), np.bool_)
+        out = np.empty((k, 2))
+        choice = np.empty((k, 2), np.int64)
+        fallback = np.empty(k, np.bool_)
+        _plan_batch(self._table, self._curve.ds, self.offsets, self.speed_scales,
+                    self.params, pose, speed, s, d, last, scans, cos_a, sin_a, N_POINTS,
+                    speed_term, clear_term, feasible, out, choice, fallback)
+        self._last = self.offsets[choice[:, 0]]
+        self.infeasible_steps += int(fallback.sum())
+        self.last_plan = {"s": s, "d": d, "speed_term": speed_term, "clear_term": clear_term,
+                          "feasible": feasible, "choice": choice, "fallback": fallback,
+                          "offset": self.offsets[choice[:, 0]], "speed_scale": self.speed_scales[choice[:, 1]]}
+        return out
+
+    def act(self, obs: dict) -> np.ndarray:
+        """``(steer, speed)`` for one car."""
+        return self.act_batch({"pose": np.asarray(obs["pose"])[None], "speed": np.asarray(obs["speed"])[None],
+                               "scan": np.asarray(obs["scan"])[None]})[0]

@@ -1,0 +1,256 @@
+"""Record an expert driving the ego over a scenario set: the BC dataset (SPEC §6).
+
+Scenarios run in chunks through `f1tenth_h2h.evaluation.head_to_head.run_chunk` (the
+same batched engine, ego agents and opponents as evaluation), with a per-step hook
+that records what BC and analysis need. Each chunk becomes one shard file, written
+atomically by the worker that ran it; ``index.json`` is rewritten after every shard,
+so an interrupted collection resumes by redoing only the shards that are missing.
+The format is described in `f1tenth_h2h.training.dataset`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from f1tenth_h2h.training.dataset import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    INDEX_FILE,
+    DatasetError,
+    read_index,
+    read_shard_meta,
+    shard_name,
+    write_json,
+    write_readme,
+    write_shard,
+)
+
+
+class StepRecorder:
+    """The ``on_step`` hook of `run_chunk`: keeps each running world's ego view and both poses."""
+
+    def __init__(self, control_dt: float) -> None:
+        self.control_dt = control_dt
+        self.rows: dict[str, list[np.ndarray]] = {k: [] for k in ("scan", "speed", "action", "pose", "frenet")}
+        self.active: list[np.ndarray] = []
+        self.elapsed = 0.0
+        self._t_last: float | None = None
+
+    def __call__(self, obs: dict[str, np.ndarray], actions: np.ndarray, active: np.ndarray) -> None:
+        now = time.perf_counter()
+        if self._t_last is not None:
+            self.elapsed += now - self._t_last
+        self._t_last = now
+        self.rows["scan"].append(obs["scan"][:, 0].astype(np.float16))
+        self.rows["speed"].append(obs["speed"][:, :, 0].astype(np.float32))
+        self.rows["action"].append(actions[:, 0].astype(np.float32))
+        self.rows["pose"].append(obs["pose"].astype(np.float32))
+        self.rows["frenet"].append(obs["frenet"].astype(np.float32))
+        self.active.append(active.copy())
+
+    def episodes(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Steps of all worlds concatenated world by world, and the ``(K + 1,)`` offsets."""
+        active = np.stack(self.active)  # (T, K); a world stays inactive once its episode ended
+        stacked = {k: np.stack(v) for k, v in self.rows.items()}  # (T, K, ...)
+        lengths = active.sum(axis=0)
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        per_world = {k: [] for k in ("scan", "speed", "action", "pose", "car_speed", "frenet", "time")}
+        for w, n in enumerate(lengths):
+            per_world["scan"].append(stacked["scan"][:n, w])
+            per_world["speed"].append(stacked["speed"][:n, w, 0])
+            per_world["action"].append(stacked["action"][:n, w])
+            per_world["pose"].append(stacked["pose"][:n, w])
+            per_world["car_speed"].append(stacked["speed"][:n, w])
+            per_world["frenet"].append(stacked["frenet"][:n, w])
+            per_world["time"].append((np.arange(n) * self.control_dt).astype(np.float32))
+        return {k: np.concatenate(v) for k, v in per_world.items()}, offsets
+
+
+def collect_shard(
+    out_dir: str | os.PathLike,
+    shard: int,
+    scenarios: Sequence,
+    expert: Any,
+    sim_config,
+    fingerprint: str,
+    expert_kwargs: dict | None = None,
+) -> dict:
+    """Run one chunk of scenarios with the expert as ego, write ``shard_<shard>.npz``; returns its meta."""
+    from f1tenth_h2h import __version__
+    from f1tenth_h2h.evaluation.head_to_head import run_chunk
+
+    t0 = time.perf_counter()
+    rec = StepRecorder(sim_config.control_dt)
+    records = run_chunk(expert, list(scenarios), sim_config, expert_kwargs, on_step=rec)
+    steps, offsets = rec.episodes()
+    episodes = []
+    for j, (sc, r) in enumerate(zip(scenarios, records)):
+        n = int(offsets[j + 1] - offsets[j])
+        if n != r["steps"]:
+            raise DatasetError(f"{sc.scenario_id}: recorded {n} steps but the episode lasted {r['steps']}")
+        episodes.append({**sc.to_dict(), **r, "shard": shard_name(shard), "shard_episode": j})
+    wall = time.perf_counter() - t0
+    meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "package_version": __version__,
+            "fingerprint": fingerprint, "shard": shard_name(shard), "scenario_ids": [sc.scenario_id for sc in scenarios],
+            "sim_seed": int(scenarios[0].seed), "n_steps": int(offsets[-1]), "wall_s": round(wall, 3),
+            "loop_s": round(rec.elapsed, 3), "episodes": episodes}
+    write_shard(Path(out_dir) / shard_name(shard), steps, offsets, meta)
+    return meta
+
+
+def _label(spec: Any) -> str:
+    if isinstance(spec, str):
+        return spec
+    obj = spec if isinstance(spec, type) or callable(spec) and not hasattr(spec, "act") else type(spec)
+    return f"{obj.__module__}:{obj.__qualname__}" + ("" if obj is spec else " (instance)")
+
+
+def _jsonable(value: Any) -> Any:
+    try:
+        return json.loads(json.dumps(value))
+    except TypeError:
+        return repr(value)
+
+
+def plan_shards(scenarios: Sequence, chunk_size: int) -> list[list[int]]:
+    """Scenario positions of each shard: per track (first-seen order), ``chunk_size`` at a time."""
+    by_track: dict[str, list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        by_track.setdefault(sc.track, []).append(i)
+    return [idx[j:j + chunk_size] for idx in by_track.values() for j in range(0, len(idx), chunk_size)]
+
+
+def collect_demonstrations(
+    scenarios,
+    out_dir: str | os.PathLike,
+    *,
+    expert: Any = "lattice",
+    workers: int = 2,
+    chunk_size: int = 40,
+    beam_stride: int = 8,
+    progress: bool = True,
+    resume: bool = True,
+    sim_config=None,
+    expert_kwargs: dict | None = None,
+) -> Path:
+    """Record ``expert`` as the ego over every scenario; returns the dataset folder.
+
+    Args:
+        scenarios: a `ScenarioSet` or list of scenarios (any tracks; 8 s at 40 Hz
+            gives 320 steps per episode).
+        out_dir: dataset folder (created). A folder holding a dataset of another
+            config raises `DatasetError`; pick a new folder or delete the old one.
+        expert: agent spec for the ego (``"lattice"``, ``"pure_pursuit"``, a class, …).
+        workers: processes (1 = in this process); results do not depend on it.
+        chunk_size: scenarios simulated together, one shard each.
+        beam_stride: record (and simulate) every ``beam_stride``-th of the 1440 beams.
+        progress: show a tqdm bar.
+        resume: skip shards already on disk with this config; ``False`` redoes them all.
+        sim_config: simulator options (default 40 Hz); its ``beam_stride`` is set to
+            ``beam_stride``.
+        expert_kwargs: extra constructor arguments for the expert.
+    """
+    from tqdm.auto import tqdm
+
+    from f1tenth_h2h import __version__
+    from f1tenth_h2h.sim.simulator import SimConfig
+
+    scenarios_list = list(scenarios)
+    if not scenarios_list:
+        raise ValueError("collect_demonstrations: no scenarios given")
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    ids = [sc.scenario_id for sc in scenarios_list]
+    if len(set(ids)) != len(ids) or "" in ids:
+        raise ValueError("collect_demonstrations: scenarios need unique, non-empty scenario_id values "
+                         "(a ScenarioSet assigns them)")
+    cfg = sim_config or SimConfig()
+    if cfg.beam_stride not in (1, beam_stride):
+        raise ValueError(f"sim_config.beam_stride={cfg.beam_stride} conflicts with beam_stride={beam_stride}")
+    cfg = dataclasses.replace(cfg, beam_stride=beam_stride)
+    config = {
+        "expert": _label(expert), "expert_kwargs": _jsonable(expert_kwargs or {}), "beam_stride": beam_stride,
+        "n_beams": cfg.n_beams, "scan_dtype": "float16", "chunk_size": chunk_size,
+        "sim_config": _jsonable(dataclasses.asdict(cfg)),
+        "scenario_set": getattr(scenarios, "name", None), "scenario_set_version": getattr(scenarios, "version", None),
+    }
+    fingerprint = hashlib.sha256(json.dumps(
+        {"config": {k: v for k, v in config.items() if k != "scenario_set_version"},
+         "scenarios": [sc.to_dict() for sc in scenarios_list]}, sort_keys=True).encode()).hexdigest()[:16]
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_existing(out, config, fingerprint)
+    plan = plan_shards(scenarios_list, chunk_size)
+    metas: dict[int, dict] = {}
+    if resume:
+        for k, idx in enumerate(plan):
+            if (out / shard_name(k)).exists():
+                meta = read_shard_meta(out / shard_name(k))
+                if meta.get("fingerprint") != fingerprint or meta.get("scenario_ids") != [ids[i] for i in idx]:
+                    raise DatasetError(f"{out / shard_name(k)} belongs to another collection "
+                                       f"(fingerprint {meta.get('fingerprint')}, expected {fingerprint}); "
+                                       "use a new folder or delete the old one")
+                metas[k] = meta
+    index = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "package_version": __version__,
+             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "fingerprint": fingerprint, "config": config,
+             "n_scenarios": len(scenarios_list), "complete": False, "shards": [], "episodes": []}
+
+    def save_index() -> None:
+        shards = [metas[k] for k in sorted(metas)]
+        index["shards"] = [{key: m[key] for key in ("shard", "scenario_ids", "sim_seed", "n_steps", "wall_s",
+                                                     "loop_s", "package_version")}
+                           | {"bytes": (out / m["shard"]).stat().st_size} for m in shards]
+        episodes = {e["scenario_id"]: e for m in shards for e in m["episodes"]}
+        index["episodes"] = [episodes[i] for i in ids if i in episodes]
+        index["complete"] = len(metas) == len(plan)
+        write_json(out / INDEX_FILE, index)
+
+    save_index()
+    write_readme(out, index)
+    todo = [k for k in range(len(plan)) if k not in metas]
+    bar = tqdm(total=len(scenarios_list), initial=sum(len(plan[k]) for k in metas), desc="demonstrations",
+               unit="scenario", disable=not progress)
+    args = [(out, k, [scenarios_list[i] for i in plan[k]], expert, cfg, fingerprint, expert_kwargs) for k in todo]
+    try:
+        if workers == 1 or len(todo) <= 1:
+            for a in args:
+                metas[a[1]] = collect_shard(*a)
+                save_index()
+                bar.update(len(a[2]))
+        else:
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+                futures = {pool.submit(collect_shard, *a): a for a in args}
+                for fut in as_completed(futures):
+                    a = futures[fut]
+                    metas[a[1]] = fut.result()
+                    save_index()
+                    bar.update(len(a[2]))
+    finally:
+        bar.close()
+    write_readme(out, index)
+    return out
+
+
+def _check_existing(out: Path, config: dict, fingerprint: str) -> None:
+    """Refuse a folder that holds a dataset of another config, naming what differs."""
+    if not (out / INDEX_FILE).exists():
+        return
+    old = read_index(out)
+    if old.get("fingerprint") == fingerprint:
+        return
+    old_cfg = old.get("config", {})
+    diff = [k for k in config if k != "scenario_set_version" and old_cfg.get(k) != config[k]]
+    what = ", ".join(f"{k}: {old_cfg.get(k)!r} on disk vs {config[k]!r} now" for k in diff) or "the scenario list"
+    raise DatasetError(f"{out} holds demonstrations made with another config ({what}); "
+                       "use a new folder or delete the old one")

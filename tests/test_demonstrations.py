@@ -1,0 +1,179 @@
+"""Demonstration collection and the dataset loader, on 1 s procedural scenarios with Pure Pursuit."""
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from f1tenth_h2h.envs.core import start_poses
+from f1tenth_h2h.evaluation.head_to_head import evaluate
+from f1tenth_h2h.scenarios import Scenario
+from f1tenth_h2h.sim.simulator import SimConfig
+from f1tenth_h2h.track.lookup import load_track
+from f1tenth_h2h.training import DatasetError, DemonstrationDataset, collect_demonstrations
+from f1tenth_h2h.training import demonstrations as demos
+from f1tenth_h2h.training.dataset import STEP_KEYS, atomic_write, read_shard
+
+TRACK = "procedural:3"
+STEPS = 40  # 1 s at 40 Hz
+
+
+def _scenarios() -> list[Scenario]:
+    """Three clean runs and one where the ego rams a crawling opponent 2 m ahead on its line."""
+    base = dict(track=TRACK, r_opp="left", alpha_opp=0.6, duration=1.0)
+    out = [Scenario(s0=20.0 * i, delta_s0=4.0, seed=i, scenario_id=f"t/{i}", **base) for i in range(3)]
+    out.append(Scenario(track=TRACK, s0=70.0, delta_s0=1.5, r_opp="center", alpha_opp=0.02, duration=1.0,
+                        seed=3, scenario_id="t/3"))
+    return out
+
+
+def _collect(path, **kw):
+    kw = {"expert": "pure_pursuit", "workers": 1, "chunk_size": 2, "progress": False, **kw}
+    return collect_demonstrations(_scenarios(), path, **kw)
+
+
+def _arrays(path) -> dict:
+    return {f.name: read_shard(f) for f in sorted(path.glob("shard_*.npz"))}
+
+
+@pytest.fixture(scope="module")
+def dataset_dir(tmp_path_factory):
+    return _collect(tmp_path_factory.mktemp("demos") / "ds")
+
+
+def test_recorded_steps_match_the_scenarios(dataset_dir):
+    ds = DemonstrationDataset(dataset_dir)
+    track = load_track(TRACK)
+    assert len(ds) == 4 and ds.complete
+    s = ds.summary()
+    assert (s["collision"], s["overtake"] + s["follow"]) == (1, 3)
+    for i, (sc, rec) in enumerate(zip(_scenarios(), ds.outcomes())):
+        ep = ds.episode(i)
+        t = len(ep["time"])
+        assert rec["scenario_id"] == sc.scenario_id and rec["steps"] == t
+        assert t == STEPS if rec["outcome"] != "collision" else 0 < t < STEPS
+        assert ep["scan"].shape == (t, 180) and 0 < ep["scan"].min() and ep["scan"].max() <= 10.0
+        np.testing.assert_allclose(ep["time"], np.arange(t) * 0.025, atol=1e-6)
+        np.testing.assert_allclose(ep["pose"][0], start_poses(track, sc), atol=1e-4)  # step 0 = the start
+        assert ep["speed"][0] == 0.0 and np.array_equal(ep["speed"], ep["car_speed"][:, 0])
+        assert np.all(ep["action"][:, 1] > 0) and np.all(np.abs(ep["action"][:, 0]) <= 0.4189 + 1e-6)
+    assert ds.outcomes()[3]["collision_kind"] == "car"
+
+
+def test_recording_does_not_change_the_episodes(dataset_dir):
+    """The per-step hook only reads: outcomes equal a plain evaluation of the same chunks."""
+    ref = evaluate("pure_pursuit", _scenarios(), batch_size=2, progress=False, sim_config=SimConfig(beam_stride=8))
+    got = DemonstrationDataset(dataset_dir).outcomes()
+    for r, g in zip(ref.records, got):
+        assert {k: g[k] for k in r} == r
+
+
+def test_two_workers_give_identical_data(dataset_dir, tmp_path):
+    other = _collect(tmp_path / "w2", workers=2)
+    a, b = _arrays(dataset_dir), _arrays(other)
+    assert a.keys() == b.keys() == {"shard_00000.npz", "shard_00001.npz"}
+    for name in a:
+        for key in (*STEP_KEYS, "offsets"):
+            assert np.array_equal(a[name][key], b[name][key]), (name, key)
+    assert DemonstrationDataset(dataset_dir).outcomes() == DemonstrationDataset(other).outcomes()
+
+
+def test_resume_after_interruption_redoes_only_missing_shards(dataset_dir, tmp_path, monkeypatch):
+    calls = []
+    real = demos.collect_shard
+
+    def interrupted(out, shard, *args):
+        calls.append(shard)
+        if shard == 1 and len(calls) == 2:
+            raise KeyboardInterrupt  # the user hits Ctrl-C during the second shard
+        return real(out, shard, *args)
+
+    monkeypatch.setattr(demos, "collect_shard", interrupted)
+    path = tmp_path / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        _collect(path)
+    index = json.loads((path / "index.json").read_text())
+    assert not index["complete"] and [s["shard"] for s in index["shards"]] == ["shard_00000.npz"]
+    assert sorted(p.name for p in path.iterdir()) == ["README.md", "index.json", "shard_00000.npz"]
+    with pytest.warns(UserWarning, match="incomplete"):
+        assert len(DemonstrationDataset(path)) == 2
+    _collect(path)
+    assert calls == [0, 1, 1]
+    for name, arrays in _arrays(dataset_dir).items():
+        again = read_shard(path / name)
+        assert all(np.array_equal(arrays[k], again[k]) for k in STEP_KEYS)
+    # a lost index entry: the shard on disk is complete (written atomically), so it is adopted, not redone
+    index = json.loads((path / "index.json").read_text())
+    index["shards"], index["episodes"] = index["shards"][:1], index["episodes"][:2]
+    (path / "index.json").write_text(json.dumps(index))
+    (path / "shard_00000.npz").unlink()
+    _collect(path)
+    assert calls == [0, 1, 1, 0]
+    assert DemonstrationDataset(path).outcomes() == DemonstrationDataset(dataset_dir).outcomes()
+
+
+def test_other_config_in_same_folder_is_refused(dataset_dir):
+    with pytest.raises(DatasetError, match=re.escape("beam_stride: 8 on disk vs 4 now")):
+        _collect(dataset_dir, beam_stride=4)
+    with pytest.raises(DatasetError, match="scenario list"):
+        collect_demonstrations(_scenarios()[:3], dataset_dir, expert="pure_pursuit", workers=1, chunk_size=2,
+                               progress=False)
+
+
+def test_sequences_and_padded_arrays_drop_collisions(dataset_dir):
+    ds = DemonstrationDataset(dataset_dir)
+    assert ds.kept() == [0, 1, 2] and ds.kept(drop_collisions=False) == [0, 1, 2, 3]
+    assert [len(e["time"]) for e in ds.sequences()] == [STEPS] * 3
+    lengths = [len(e["time"]) for e in ds.sequences(drop_collisions=False)]
+    x, y, mask = ds.as_padded_arrays(drop_collisions=False)
+    assert x.shape == (4, STEPS, 181) and y.shape == (4, STEPS, 2) and x.dtype == np.float32
+    assert mask.sum(axis=1).tolist() == lengths
+    ep = ds.episode(3)
+    t = lengths[3]
+    np.testing.assert_array_equal(x[3, :t, :180], ep["scan"])
+    np.testing.assert_array_equal(x[3, :t, 180], ep["speed"])
+    np.testing.assert_array_equal(y[3, :t], ep["action"])
+    assert not x[3, t:].any() and not y[3, t:].any()
+    assert ds.as_padded_arrays()[0].shape == (3, STEPS, 181)
+    with pytest.raises(IndexError, match="episode 4 out of range"):
+        ds.episode(4)
+
+
+def test_index_and_readme_describe_the_dataset(dataset_dir):
+    index = json.loads((dataset_dir / "index.json").read_text())
+    assert index["format"] == "f1tenth_h2h.demonstrations" and index["version"] == 1
+    assert index["config"]["expert"] == "pure_pursuit" and index["config"]["n_beams"] == 180
+    assert index["config"]["sim_config"]["beam_stride"] == 8 and index["config"]["scan_dtype"] == "float16"
+    assert [s["scenario_ids"] for s in index["shards"]] == [["t/0", "t/1"], ["t/2", "t/3"]]
+    assert [s["sim_seed"] for s in index["shards"]] == [0, 2]
+    ep = index["episodes"][3]
+    assert (ep["outcome"], ep["alpha_opp"], ep["duration"], ep["shard"]) == ("collision", 0.02, 1.0, "shard_00001.npz")
+    readme = (dataset_dir / "README.md").read_text()
+    assert "expert: `pure_pursuit`" in readme and "collision 1" in readme and "float16" in readme
+    assert DemonstrationDataset(dataset_dir).size_bytes == sum(p.stat().st_size for p in dataset_dir.iterdir())
+
+
+def test_atomic_write_leaves_no_partial_file(tmp_path):
+    target = tmp_path / "x.bin"
+
+    def failing(f):
+        f.write(b"half")
+        raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        atomic_write(target, failing)
+    assert list(tmp_path.iterdir()) == []
+    atomic_write(target, lambda f: f.write(b"old"))
+    with pytest.raises(RuntimeError):
+        atomic_write(target, failing)
+    assert target.read_bytes() == b"old" and list(tmp_path.iterdir()) == [target]
+
+
+def test_not_a_dataset_is_a_clear_error(tmp_path):
+    with pytest.raises(DatasetError, match="no index.json"):
+        DemonstrationDataset(tmp_path)
+    (tmp_path / "index.json").write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(DatasetError, match="format is 'something else'"):
+        DemonstrationDataset(tmp_path)

@@ -1,0 +1,120 @@
+"""Evaluation API: head-to-head runs, metrics, timed trials, episode export."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from f1tenth_h2h.evaluation import aggregate, evaluate, run_episode, timed_trial, trajectory_figure
+from f1tenth_h2h.evaluation.metrics import markdown_table
+from f1tenth_h2h.scenarios import Scenario
+
+TRACK = "procedural:3"
+
+
+def scenarios(n: int = 4, duration: float = 1.5, **kw):
+    return [Scenario(track=TRACK, s0=10.0 * i, delta_s0=3.0, r_opp=("left", "center", "right")[i % 3],
+                     alpha_opp=0.4, duration=duration, seed=i, scenario_id=f"t/{i}", **kw) for i in range(n)]
+
+
+def test_aggregate_known_answer():
+    recs = [dict(outcome=o, mean_speed=s, peak_lat_acc=a, collision_kind=k)
+            for o, s, a, k in [("overtake", 6.0, 5.0, None), ("follow", 4.0, 3.0, None),
+                               ("collision", 5.0, 9.0, "car"), ("opponent_fault", 1.0, 1.0, None)]]
+    agg = aggregate(recs)
+    assert agg["episodes"] == 3 and agg["opponent_faults"] == 1
+    assert agg["safety_pct"] == pytest.approx(200 / 3)
+    assert agg["overtake_pct"] == pytest.approx(100 / 3)
+    assert agg["mean_speed"] == pytest.approx(5.0) and agg["peak_lat_acc_max"] == 9.0
+    assert agg["car_collisions"] == 1
+    assert "| 3 |" in markdown_table([agg], ["episodes"])
+
+
+def test_evaluate_pure_pursuit_records_and_csv(tmp_path):
+    res = evaluate("pure_pursuit", scenarios(), workers=1, batch_size=3, progress=False)
+    assert [r["scenario_id"] for r in res.records] == ["t/0", "t/1", "t/2", "t/3"]
+    for r in res.records:
+        assert r["outcome"] in ("overtake", "follow", "collision")
+        assert r["progress"] > 0 and r["mean_speed"] > 0
+    # a full-speed ego against a 40 % opponent 3 m ahead gains on it
+    assert all(r["gap"] > -3.0 for r in res.records if r["outcome"] != "collision")
+    path = res.to_csv(tmp_path / "out" / "records.csv")
+    rows = list(csv.DictReader(open(path)))
+    assert len(rows) == 4 and rows[0]["scenario_id"] == "t/0"
+    assert set(res.summary) >= {"safety_pct", "overtake_pct", "follow_pct", "mean_speed", "peak_lat_acc_max"}
+
+
+def test_evaluate_in_parallel_workers_matches_serial():
+    a = evaluate("pure_pursuit", scenarios(4), workers=1, batch_size=2, progress=False)
+    b = evaluate("pure_pursuit", scenarios(4), workers=2, batch_size=2, progress=False)
+    assert a.records == b.records
+
+
+class Exploding:
+    """An opponent that raises after a few steps."""
+
+    def __init__(self):
+        self.n = 0
+
+    def reset(self, seed=None):
+        self.n = 0
+
+    def act(self, obs):
+        self.n += 1
+        if self.n > 3:
+            raise RuntimeError("sensor fusion exploded")
+        return (0.0, 1.0)
+
+
+def test_faulty_opponent_does_not_kill_the_run():
+    from f1tenth_h2h.agents.registry import register_agent
+
+    register_agent("exploding_test_agent", Exploding, overwrite=True)
+    scs = scenarios(2) + scenarios(1, opponent="exploding_test_agent")
+    res = evaluate("pure_pursuit", scs, workers=1, progress=False)
+    outcomes = [r["outcome"] for r in res.records]
+    assert outcomes[2] == "opponent_fault" and "exploded" in res.records[2]["opponent_fault"]
+    assert all(o != "opponent_fault" for o in outcomes[:2])
+    assert res.summary["opponent_faults"] == 1 and res.summary["episodes"] == 2
+
+
+def test_timed_trial_pure_pursuit_laps_a_procedural_track():
+    out = timed_trial("pure_pursuit", TRACK, max_time=60.0)
+    assert out["completed"] and not out["crashed"]
+    assert 0 < out["lap_time"] < 60 and out["mean_speed"] > 3.0
+    # lap time is consistent with the mean speed over the lap length (±5 %)
+    from f1tenth_h2h.track.lookup import load_track
+
+    length = load_track(TRACK).length
+    assert out["lap_time"] * out["mean_speed"] == pytest.approx(length, rel=0.05)
+
+
+def test_timed_trial_reports_a_crash():
+    from f1tenth_h2h.agents.registry import register_agent
+
+    class Straight:
+        def reset(self, seed=None):
+            pass
+
+        def act(self, obs):
+            return (0.0, 5.0)
+
+    register_agent("straight_test_agent", Straight, overwrite=True)
+    out = timed_trial("straight_test_agent", TRACK, max_time=30.0)
+    assert out["crashed"] and not out["completed"] and np.isnan(out["lap_time"])
+
+
+def test_episode_export_gif_and_figure(tmp_path):
+    from f1tenth_h2h.envs.rendering import save_animation
+
+    ep = run_episode("pure_pursuit", scenarios(1, duration=0.5)[0], render=True, frame_every=5)
+    assert ep["ego"].shape[1] == 7 and len(ep["ego"]) == len(ep["opponent"]) == 21
+    gif = save_animation(ep["frames"], tmp_path / "ep.gif", fps=10)
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == len(ep["frames"])
+    fig_path = tmp_path / "fig.png"
+    trajectory_figure(ep["track"], ep["ego"], ep["opponent"], fig_path, title="test")
+    assert fig_path.stat().st_size > 1000
