@@ -266,6 +266,23 @@ def test_follow_the_gap_speed_batch_and_layouts():
     assert gym.act({"scan": scan})[0] < -0.05
 
 
+def test_beam_angles_match_the_simulator_and_views():
+    from f1tenth_h2h.agents.observation import scan_angles
+    from f1tenth_h2h.sim.lidar import LidarConfig
+
+    for lidar in (LidarConfig(), LidarConfig(n_beams=1080, fov=math.radians(270), layout="gym"),
+                  LidarConfig(n_beams=720, fov=math.pi)):
+        np.testing.assert_allclose(beam_angles(lidar.n_beams, lidar.fov, lidar.layout), lidar.angles(), atol=1e-12)
+        view = scan_angles(lidar.n_beams // 8, lidar.fov, lidar.layout, n_full=lidar.n_beams)
+        np.testing.assert_allclose(view, lidar.angles()[lidar.beam_indices(8)], atol=1e-12)
+    gym = LidarConfig(n_beams=1080, fov=math.radians(270), layout="gym")
+    ftg = FollowTheGap(lidar=gym)
+    seg, pose = SCENES["obstacle_left"][:2]
+    full = synthetic_scan(seg, np.array(pose), 1080, fov=gym.fov, layout="gym")
+    assert ftg.act({"scan": full})[0] < -0.05
+    assert ftg.act({"scan": full[::8]})[0] < -0.05  # a 135-beam view of the same LiDAR
+
+
 def test_follow_the_gap_rejects_bad_settings():
     with pytest.raises(AgentError, match="FollowTheGap layout must be 'circle' or 'gym', got 'ring'"):
         FollowTheGap(layout="ring")
@@ -357,6 +374,7 @@ def _scripted_modules(torch):
     return torch.jit.script(Linear()), torch.jit.script(Counter())
 
 
+@pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
 def test_learned_torchscript(tmp_path):
     torch = pytest.importorskip("torch")
     linear, counter = _scripted_modules(torch)

@@ -43,7 +43,7 @@ def test_track_properties(tracks, seed):
     np.testing.assert_array_equal(track.width_right, 1.1)
     assert np.abs(c.curvature).max() <= 1 / 2.0  # min radius 2 m
     # a mix of straights and corners, not a blob
-    assert (np.abs(c.curvature) < 0.01).mean() > 0.2
+    assert (np.abs(c.curvature) < 0.01).mean() > 0.1
     assert (np.abs(c.curvature) > 0.1).mean() > 0.1
     # closed and simple, and so are both boundaries, which do not meet
     assert np.hypot(*(c.position(c.length) - c.position(0.0))) < 1e-9

@@ -133,14 +133,14 @@ class FollowTheGap:
         aim_step: float = math.radians(1.0),
         max_range: float = 10.0,
         half_width: float = 0.25,
-        depth_tol: float = 0.3,
+        depth_tol: float = 0.5,
         steer_gain: float = 1.0,
         wheelbase: float = 0.33,
-        a_lat: float = 8.0,
+        a_lat: float = 6.0,
         a_brake: float = 8.0,
         stop_margin: float = 0.5,
         min_speed: float = 1.5,
-        max_speed: float = 8.0,
+        max_speed: float = 6.0,
         max_points: int = 360,
     ) -> None:
         self._full_beams = None  # a scan with fewer beams is a beam view of this many

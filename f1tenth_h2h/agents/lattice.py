@@ -81,7 +81,7 @@ _GEOM_SAMPLES = 10  # curvature/corridor samples along the lateral transition
 _X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
 # params vector
 (_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
- _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP) = range(21)
+ _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT) = range(22)
 
 
 def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
@@ -211,7 +211,7 @@ def _clearance(qx, qy, x, y, ox, oy, start, cell, g, d_c):
 
 
 @njit(cache=True)
-def _plan(table, ds, offsets, scales, p, x, y, yaw, v0, s0, d0, last, scan, cos_a, sin_a,
+def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, prev, scan, cos_a, sin_a,
           n_points, speed_term, clear_term, feasible):
     """Plan one car: fill the ``(O, S)`` cost terms and feasibility; return the action and choice."""
     n_off = offsets.shape[0]
@@ -221,12 +221,16 @@ def _plan(table, ds, offsets, scales, p, x, y, yaw, v0, s0, d0, last, scan, cos_
     d_c = p[_P_DC]
     vmax = p[_P_VMAX]
     row0 = _row(table, ds, s0)
-    tx = row0[_NY]
-    ty = -row0[_NX]
-    dpsi = math.atan2(math.sin(yaw) * tx - math.cos(yaw) * ty, math.cos(yaw) * tx + math.sin(yaw) * ty)
-    dpsi = min(max(dpsi, -1.0), 1.0)
-    kr0 = row0[_KAPPA]
-    dp0 = (1.0 - kr0 * d0) * math.tan(dpsi)
+    # start from the previous plan at this s (Werling-style continuity: Pure Pursuit, not the
+    # plan, absorbs the tracking error); from the measured d with zero slope after a reset,
+    # past the old plan's end, or when the car is more than `_P_REINIT` off it
+    dp0 = 0.0
+    if prev[1] > 0.0:
+        u = ((s0 - prev[0]) % length) / prev[1]
+        dq, dq1, _ = _lateral(min(u, 1.0), prev[2], prev[3], prev[4])
+        if u < 2.0 and abs(dq - d0) < p[_P_REINIT]:
+            d0 = dq
+            dp0 = dq1 / prev[1]
     lat_len = min(max(p[_P_TLAT] * v0, p[_P_LMIN]), p[_P_LMAX])
     big_d1 = dp0 * lat_len
     # obstacles: every point any candidate reaches lies within `reach - d_c` of the car
@@ -301,15 +305,20 @@ def _plan(table, ds, offsets, scales, p, x, y, yaw, v0, s0, d0, last, scan, cos_
     steer = math.atan(2.0 * p[_P_WB] * math.sin(alpha) / dist)
     steer = min(max(steer, -p[_P_STEER]), p[_P_STEER])
     speed = min(scales[bk] * row0[_SPEED], p[_P_VCAP])
+    prev[0] = s0
+    prev[1] = lat_len
+    prev[2] = d0
+    prev[3] = big_d1
+    prev[4] = offsets[bj] - d0 - big_d1
     return steer, speed, bj, bk, fallback
 
 
 @njit(cache=True)
-def _plan_batch(table, ds, offsets, scales, p, pose, v0, s0, d0, last, scans, cos_a, sin_a,
+def _plan_batch(table, ds, length, offsets, scales, p, pose, v0, s0, d0, last, prev, scans, cos_a, sin_a,
                 n_points, speed_term, clear_term, feasible, out, choice, fallback):
     for w in range(pose.shape[0]):
-        steer, speed, bj, bk, fb = _plan(table, ds, offsets, scales, p, pose[w, 0], pose[w, 1],
-                                         pose[w, 2], v0[w], s0[w], d0[w], last[w], scans[w], cos_a, sin_a,
+        steer, speed, bj, bk, fb = _plan(table, ds, length, offsets, scales, p, pose[w, 0], pose[w, 1],
+                                         pose[w, 2], v0[w], s0[w], d0[w], last[w], prev[w], scans[w], cos_a, sin_a,
                                          n_points, speed_term[w], clear_term[w], feasible[w])
         out[w, 0] = steer
         out[w, 1] = speed
@@ -424,10 +433,11 @@ class LatticePlanner:
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
         self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
                                 math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
-                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap], dtype=np.float64)
+                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.3], dtype=np.float64)
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None
+        self._prev: np.ndarray | None = None  # (K, 5) chosen path: s_start, L, d0, D1, b
         self.last_plan: dict[str, np.ndarray] = {}
         self.infeasible_steps = 0
 
@@ -435,6 +445,7 @@ class LatticePlanner:
         """Forget the arc-length hints and the previous choice (deterministic; ``seed`` unused)."""
         self._hint = None
         self._last = None
+        self._prev = None
         self.infeasible_steps = 0
 
     def _beams(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -477,8 +488,10 @@ class LatticePlanner:
         out = np.empty((k, 2))
         choice = np.empty((k, 2), np.int64)
         fallback = np.empty(k, np.bool_)
-        _plan_batch(self._table, self._curve.ds, self.offsets, self.speed_scales,
-                    self.params, pose, speed, s, d, last, scans, cos_a, sin_a, N_POINTS,
+        if self._prev is None or len(self._prev) != k:
+            self._prev = np.zeros((k, 5))
+        _plan_batch(self._table, self._curve.ds, self._curve.length, self.offsets, self.speed_scales,
+                    self.params, pose, speed, s, d, last, self._prev, scans, cos_a, sin_a, N_POINTS,
                     speed_term, clear_term, feasible, out, choice, fallback)
         self._last = self.offsets[choice[:, 0]]
         self.infeasible_steps += int(fallback.sum())

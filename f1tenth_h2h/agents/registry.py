@@ -25,6 +25,7 @@ ENTRY_POINT_GROUP = "f1tenth_h2h.agents"
 
 _REGISTRY: dict[str, Callable[..., Any] | str] = {
     "pure_pursuit": "f1tenth_h2h.agents.pure_pursuit:PurePursuit",
+    "lattice": "f1tenth_h2h.agents.lattice:LatticePlanner",
     "follow_the_gap": "f1tenth_h2h.agents.follow_the_gap:FollowTheGap",
     "learned": "f1tenth_h2h.agents.learned:LearnedAgent",
 }

@@ -21,13 +21,13 @@ def episode_outcome(
     Args:
         gap: ego lead over the opponent along the centerline at the end, m
             (negative while behind).
-        collision_kinds: ``"wall"``, ``"car"`` or ``None`` for (ego, opponent).
+        collision_kinds: ``"wall"``, ``"car"``, ``"diverged"`` or ``None`` for (ego, opponent).
         opponent_fault: description of an opponent failure that ended the episode.
         overtake_margin: lead that counts as an overtake (one car length).
 
     Returns:
         ``outcome`` (one of `OUTCOMES`), ``collision`` (bool), ``collision_kind``
-        (``"car"`` if the cars touched, else ``"wall"``, or ``None``) and ``collided``
+        (``"car"`` if the cars touched, else the crashed car's own kind, or ``None``) and ``collided``
         (``"ego"``, ``"opponent"``, ``"both"`` or ``None``).
     """
     ego, opp = collision_kinds
@@ -35,8 +35,8 @@ def episode_outcome(
         (ego is not None, opp is not None)
     )
     kind = None
-    if collided is not None:
-        kind = "car" if "car" in (ego, opp) else "wall"
+    if collided is not None:  # the cars touching is the headline, else the ego's own kind
+        kind = "car" if "car" in (ego, opp) else (ego or opp)
     if opponent_fault is not None:
         outcome = "opponent_fault"
     elif collided is not None:

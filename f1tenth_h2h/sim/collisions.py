@@ -72,17 +72,17 @@ def wall_collisions(
     if occupied.ndim != 2 or occupied.dtype != np.bool_:
         raise SimulationError(f"occupied must be a 2-D bool array, got {occupied.dtype} {occupied.shape}")
     # numba's parallel loops take arrays and scalars only: pass the tuples' fields flat
-    _wall_kernel(poses, corners, grid.segments, *grid.sensor, *grid.contact, occupied,
+    _wall_kernel(poses, corners, grid.segments, grid.one_sided, *grid.sensor, *grid.contact, occupied,
                  float(resolution), float(origin[0]), float(origin[1]), out)
     return out
 
 
 @nb.njit(cache=True, parallel=True)
-def _wall_kernel(poses, corners, segments, sx0, sy0, scell, snx, sny, sreach, sstart, sitems,
+def _wall_kernel(poses, corners, segments, one_sided, sx0, sy0, scell, snx, sny, sreach, sstart, sitems,
                  cx0, cy0, ccell, cnx, cny, creach, cstart, citems, occupied, res, ox, oy, out):
     for w in nb.prange(2 * poses.shape[0]):
         i, k = w // 2, w % 2
-        grid = SegmentGrid(segments, CellTable(sx0, sy0, scell, snx, sny, sreach, sstart, sitems),
+        grid = SegmentGrid(segments, one_sided, CellTable(sx0, sy0, scell, snx, sny, sreach, sstart, sitems),
                            CellTable(cx0, cy0, ccell, cnx, cny, creach, cstart, citems))
         out[i, k] = _centre_occupied(poses[i, k, 0], poses[i, k, 1], occupied, res, ox, oy) or \
             footprint_hits_walls(corners[i, k], grid)

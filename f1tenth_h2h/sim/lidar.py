@@ -194,16 +194,16 @@ def scan_worlds(
 
 def _scan_kernel(poses, corners, grid, layout, range_max, out):
     # numba's parallel loops take arrays and scalars only: pass the tuples' fields flat
-    _scan_parallel(poses, corners, grid.segments, *grid.sensor, *layout, range_max, out)
+    _scan_parallel(poses, corners, grid.segments, grid.one_sided, *grid.sensor, *layout, range_max, out)
 
 
 @nb.njit(cache=True, parallel=True)
-def _scan_parallel(poses, corners, segments, x0, y0, cell, nx, ny, reach, start, items,
+def _scan_parallel(poses, corners, segments, one_sided, x0, y0, cell, nx, ny, reach, start, items,
                    angles, theta0, dx, dy, q, lut, lut_scale, range_max, out):
     for w in nb.prange(2 * poses.shape[0]):
         i, k = w // 2, w % 2
         table = CellTable(x0, y0, cell, nx, ny, reach, start, items)
-        grid = SegmentGrid(segments, table, table)
+        grid = SegmentGrid(segments, one_sided, table, table)
         layout = BeamLayout(angles, theta0, dx, dy, q, lut, lut_scale)
         scan_one(poses[i, k, 0], poses[i, k, 1], poses[i, k, 2], corners[i, 1 - k], grid, layout,
                  range_max, out[i, k])
@@ -220,27 +220,100 @@ def scan_one(px, py, yaw, other, grid, layout, range_max, o):
     else:  # the table cannot serve this range: visit every segment
         start, end = 0, grid.segments.shape[0]
         items = np.arange(end).astype(np.int32)
-    _scan_core(px, py, yaw + layout.theta0, other, grid.segments, items, start, end,
+    _scan_core(px, py, yaw + layout.theta0, other, grid.segments, grid.one_sided, items, start, end,
                layout.q, layout.lut, layout.lut_scale, layout.dx, layout.dy, range_max, o)
 
 
-# The helpers below take plain arrays, never the NamedTuples: reading a tuple's array
-# field inside a loop costs numba an atomic reference-count update per iteration.
+# One flat function on purpose: numba passes each array as ~7 arguments, so helper calls
+# in this loop cost more than the work, and numba-level inlining adds reference counting.
 @nb.njit(cache=True)
-def _scan_core(px, py, ang, other, seg, items, start, end, q, lut, lut_scale, bdx, bdy, range_max, o):
-    o[:] = range_max
+def _scan_core(px, py, ang, other, seg, one_sided, items, start, end, q, lut, lut_scale, bdx, bdy, range_max, o):
+    n_beams = q.shape[0]
+    for i in range(n_beams):
+        o[i] = range_max
     c, s = math.cos(ang), math.sin(ang)
     r2 = range_max * range_max
-    for k in range(start, end):
-        j = items[k]
-        _sweep(seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], px, py, c, s, r2, q, lut, lut_scale, bdx, bdy, o)
-    for e in range(4):
-        f = (e + 1) % 4
-        _sweep(other[e, 0], other[e, 1], other[f, 0], other[f, 1], px, py, c, s, r2,
-               q, lut, lut_scale, bdx, bdy, o)
+    n_walls = end - start
+    for k in range(n_walls + 4):  # the walls listed for this cell, then the other car's edges
+        back_culled = False
+        if k < n_walls:
+            j = items[start + k]
+            gx0, gy0, gx1, gy1 = seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3]
+            back_culled = one_sided[j]
+        else:
+            e = k - n_walls
+            f = (e + 1) % 4
+            gx0, gy0, gx1, gy1 = other[e, 0], other[e, 1], other[f, 0], other[f, 1]
+        # segment a + u·e in the sensor frame rotated to the first beam (beam offsets = angles)
+        tx, ty = gx0 - px, gy0 - py
+        ax, ay = c * tx + s * ty, c * ty - s * tx
+        tx, ty = gx1 - px, gy1 - py
+        bx, by = c * tx + s * ty, c * ty - s * tx
+        cross = ax * by - ay * bx  # = a × e: range along a beam d is cross / (d × e)
+        if back_culled and cross > 0.0:  # sensor on the occupied side: a back face
+            continue
+        ex, ey = bx - ax, by - ay
+        da, db = ax * ax + ay * ay, bx * bx + by * by
+        if not (da <= r2 or db <= r2):  # both ends out of range (or NaN): is any point in range?
+            u = min(max(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+            qx, qy = ax + u * ex, ay + u * ey
+            if not (qx * qx + qy * qy <= r2):
+                continue
+        collinear = cross * cross <= _COLLINEAR * _COLLINEAR * (ex * ex + ey * ey)
+        r_point = 0.0
+        if collinear:  # seen as its nearer end point; skipped if the sensor lies on it
+            if ax * bx + ay * by <= 0.0:
+                continue
+            if da <= db:
+                lo, r_point = _pseudo_angle(ax, ay), math.sqrt(da)
+            else:
+                lo, r_point = _pseudo_angle(bx, by), math.sqrt(db)
+            hi = lo
+        elif cross > 0.0:  # counter-clockwise from a to b
+            lo, hi = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
+        else:
+            lo, hi = _pseudo_angle(bx, by), _pseudo_angle(ax, ay)
+        if hi < lo:
+            hi += 4.0
+        lo -= _PAD
+        hi += _PAD
+        if lo < 0.0:
+            lo += 4.0
+            hi += 4.0
+        for part in range(2):  # [lo, min(hi, 4)], then the wrapped [0, hi - 4]
+            if part == 0:
+                vlo, vhi = lo, min(hi, 4.0)
+            elif hi > 4.0:
+                vlo, vhi = 0.0, hi - 4.0
+            else:
+                break
+            i0 = lut[int(vlo * lut_scale)]  # first beam with q >= vlo
+            while i0 < n_beams and q[i0] < vlo:
+                i0 += 1
+            i1 = lut[int(vhi * lut_scale)]  # first beam with q > vhi
+            while i1 < n_beams and q[i1] <= vhi:
+                i1 += 1
+            if collinear:
+                for i in range(i0, i1):
+                    if r_point < o[i]:
+                        o[i] = r_point
+                continue
+            if i1 <= i0:
+                continue
+            for i in (i0, i1 - 1):  # the padded edge beams: do they meet the segment?
+                dx, dy = bdx[i], bdy[i]
+                den = dx * ey - dy * ex
+                if den == 0.0:
+                    continue
+                u = (ax * dy - ay * dx) / den
+                t = cross / den
+                if -_S_TOL <= u <= 1.0 + _S_TOL and 0.0 <= t < o[i]:
+                    o[i] = t
+            for i in range(i0 + 1, i1 - 1):  # strictly inside the interval: t > 0, u in (0, 1)
+                o[i] = min(o[i], cross / (bdx[i] * ey - bdy[i] * ex))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _pseudo_angle(x, y):
     """Monotone stand-in for atan2(y, x) mod 2π, in [0, 4) (quadrant + diamond fraction)."""
     if y >= 0.0:
@@ -250,97 +323,6 @@ def _pseudo_angle(x, y):
     if x < 0.0:
         return 2.0 - y / (-x - y)
     return 3.0 + x / (x - y)
-
-
-@nb.njit(cache=True)
-def _first_at_least(q, lut, lut_scale, v):
-    """Index of the first beam with ``q ≥ v`` (``v`` in [0, 4])."""
-    i = lut[int(v * lut_scale)]
-    while i < q.shape[0] and q[i] < v:
-        i += 1
-    return i
-
-
-@nb.njit(cache=True)
-def _first_above(q, lut, lut_scale, v):
-    """Index of the first beam with ``q > v`` (``v`` in [0, 4])."""
-    i = lut[int(v * lut_scale)]
-    while i < q.shape[0] and q[i] <= v:
-        i += 1
-    return i
-
-
-@nb.njit(cache=True)
-def _sweep(gx0, gy0, gx1, gy1, px, py, c, s, r2, q, lut, lut_scale, bdx, bdy, o):
-    """Intersect world segment g with the beams it spans; keep the nearest hits in ``o``."""
-    # segment in the frame of the sensor rotated to the first beam (beam offsets = angles)
-    tx, ty = gx0 - px, gy0 - py
-    ax, ay = c * tx + s * ty, c * ty - s * tx
-    tx, ty = gx1 - px, gy1 - py
-    bx, by = c * tx + s * ty, c * ty - s * tx
-    ex, ey = bx - ax, by - ay
-    da, db = ax * ax + ay * ay, bx * bx + by * by
-    if not (da <= r2 or db <= r2):  # both ends out of range (or NaN): is any point in range?
-        ee = ex * ex + ey * ey
-        t = min(max(-(ax * ex + ay * ey) / ee, 0.0), 1.0)
-        qx, qy = ax + t * ex, ay + t * ey
-        if not (qx * qx + qy * qy <= r2):
-            return
-    cross = ax * by - ay * bx
-    if abs(cross) <= _COLLINEAR * math.sqrt(ex * ex + ey * ey):
-        if ax * bx + ay * by > 0.0:  # else the sensor lies on the segment (inside a wall)
-            _sweep_point(ax, ay, bx, by, da, db, q, lut, lut_scale, o)
-        return
-    if cross > 0.0:
-        lo, hi = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
-    else:
-        lo, hi = _pseudo_angle(bx, by), _pseudo_angle(ax, ay)
-    if hi < lo:
-        hi += 4.0
-    lo -= _PAD
-    hi += _PAD
-    if lo < 0.0:
-        lo += 4.0
-        hi += 4.0
-    i0 = _first_at_least(q, lut, lut_scale, lo)
-    _visit(i0, _first_above(q, lut, lut_scale, min(hi, 4.0)), ax, ay, ex, ey, cross, bdx, bdy, o)
-    if hi > 4.0:
-        _visit(0, _first_above(q, lut, lut_scale, hi - 4.0), ax, ay, ex, ey, cross, bdx, bdy, o)
-
-
-@nb.njit(cache=True)
-def _visit(i0, i1, ax, ay, ex, ey, cross, bdx, bdy, o):
-    """Beams ``i0 ≤ i < i1`` against segment ``a + u·e``; edge beams check ``u ∈ [0, 1]``."""
-    for i in range(i0, i1):
-        dx, dy = bdx[i], bdy[i]
-        den = dx * ey - dy * ex
-        if i == i0 or i == i1 - 1:
-            if den == 0.0:
-                continue
-            u = (ax * dy - ay * dx) / den
-            if u < -_S_TOL or u > 1.0 + _S_TOL:
-                continue
-        t = cross / den
-        if t >= 0.0 and t < o[i]:
-            o[i] = t
-
-
-@nb.njit(cache=True)
-def _sweep_point(ax, ay, bx, by, da, db, q, lut, lut_scale, o):
-    """A segment collinear with the sensor: the beams through its nearer end point hit there."""
-    if da <= db:
-        q0, r = _pseudo_angle(ax, ay), math.sqrt(da)
-    else:
-        q0, r = _pseudo_angle(bx, by), math.sqrt(db)
-    lo, hi = q0 - _PAD, q0 + _PAD
-    if lo < 0.0:
-        lo += 4.0
-        hi += 4.0
-    for i in range(_first_at_least(q, lut, lut_scale, lo), _first_above(q, lut, lut_scale, min(hi, 4.0))):
-        o[i] = min(o[i], r)
-    if hi > 4.0:
-        for i in range(0, _first_above(q, lut, lut_scale, hi - 4.0)):
-            o[i] = min(o[i], r)
 
 
 def scan_reference(

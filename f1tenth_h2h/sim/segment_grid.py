@@ -47,10 +47,16 @@ class SegmentGrid(NamedTuple):
     Attributes:
         segments: ``(M, 4)`` float64 ``[x0, y0, x1, y1]`` (zero-length ones dropped).
         sensor: table with ``reach`` = the largest LiDAR range it serves.
+        one_sided: ``(M,)`` bool; True where the segment is known to have occupied space
+            on its left (it is stored in that direction), so a sensor in free space can
+            only see it from the right: scans skip it from the left (back-face culling,
+            about half the work on a traced map). All False without an occupancy grid.
+        sensor: table with ``reach`` = the largest LiDAR range it serves.
         contact: table with ``reach`` ≥ the half diagonal of the cars it serves.
     """
 
     segments: np.ndarray
+    one_sided: np.ndarray  # (M,) bool: occupied on the left of (x0,y0)→(x1,y1), seen from the right only
     sensor: CellTable
     contact: CellTable
 
@@ -62,6 +68,7 @@ class SegmentGrid(NamedTuple):
         cell_size: float = 2.0,
         contact_reach: float = 0.5,
         contact_cell_size: float = 0.5,
+        occupancy: tuple[np.ndarray, float, tuple[float, float]] | None = None,
     ) -> "SegmentGrid":
         """Index ``(M, 4)`` segments (m).
 
@@ -75,6 +82,11 @@ class SegmentGrid(NamedTuple):
                 car's half diagonal (0.33 m for 0.58 × 0.31), else collisions fall
                 back to the ``sensor`` table.
             contact_cell_size: ``contact`` cell edge (m).
+            occupancy: optional ``(occupied (H, W) bool, resolution, origin (x, y))``
+                (row 0 at the bottom). Each segment is probed on both sides; where one
+                side is occupied and the other free along its whole length it is turned
+                to have occupied space on its left and marked `one_sided`. Exact for
+                sensors in free space; a car inside a wall may see through it.
         """
         seg = np.asarray(segments, dtype=np.float64)
         if seg.ndim != 2 or seg.shape[1] != 4:
@@ -87,7 +99,10 @@ class SegmentGrid(NamedTuple):
                 raise SimulationError(f"{name} must be a positive number of metres, got {value}")
         keep = (seg[:, 0] != seg[:, 2]) | (seg[:, 1] != seg[:, 3])
         seg = np.ascontiguousarray(seg[keep])
-        return cls(seg, _table(seg, float(reach), float(cell_size)),
+        one_sided = np.zeros(len(seg), dtype=np.bool_)
+        if occupancy is not None:
+            seg, one_sided = orient_segments(seg, *occupancy)
+        return cls(seg, one_sided, _table(seg, float(reach), float(cell_size)),
                    _table(seg, float(contact_reach), float(contact_cell_size)))
 
     @property
@@ -100,6 +115,47 @@ class SegmentGrid(NamedTuple):
         t = getattr(self, table)
         start, end = cell_range(t, float(x), float(y))
         return t.items[start:end].copy()
+
+
+def orient_segments(
+    segments: np.ndarray, occupied: np.ndarray, resolution: float, origin: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Turn segments to have occupied space on their left; ``(segments, one_sided)``.
+
+    Probes at 1/4, 1/2 and 3/4 of each segment, half a cell to each side; a segment is
+    one-sided only when all three probes agree (occupied one side, free the other).
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    if occ.ndim != 2:
+        raise SimulationError(f"occupancy grid must be 2-D (H, W), got shape {occ.shape}")
+    res = float(resolution)
+    ox, oy = float(origin[0]), float(origin[1])
+    seg = segments.copy()
+    a, b = seg[:, :2], seg[:, 2:]
+    e = b - a
+    normal = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+
+    def occupied_at(p: np.ndarray) -> np.ndarray:
+        col = np.floor((p[:, 0] - ox) / res)
+        row = np.floor((p[:, 1] - oy) / res)
+        inside = (row >= 0) & (row < occ.shape[0]) & (col >= 0) & (col < occ.shape[1])
+        return np.where(inside, occ[np.where(inside, row, 0).astype(np.intp),
+                                    np.where(inside, col, 0).astype(np.intp)], True)
+
+    left_occ = np.ones(len(seg), dtype=bool)
+    right_occ = np.ones(len(seg), dtype=bool)
+    left_free = np.ones(len(seg), dtype=bool)
+    right_free = np.ones(len(seg), dtype=bool)
+    for f in (0.25, 0.5, 0.75):
+        p = a + f * e
+        lo, ro = occupied_at(p + 0.5 * res * normal), occupied_at(p - 0.5 * res * normal)
+        left_occ &= lo
+        right_occ &= ro
+        left_free &= ~lo
+        right_free &= ~ro
+    flip = right_occ & left_free
+    seg[flip] = seg[flip][:, [2, 3, 0, 1]]
+    return np.ascontiguousarray(seg), (left_occ & right_free) | flip
 
 
 def _table(seg: np.ndarray, reach: float, cell: float) -> CellTable:

@@ -26,9 +26,13 @@ from f1tenth_h2h.sim.params import VehicleParams, stack_params
 from f1tenth_h2h.sim.segment_grid import SegmentGrid
 
 N_CARS = 2
-NO_COLLISION, WALL, CAR = 0, 1, 2
-COLLISION_KINDS = {NO_COLLISION: None, WALL: "wall", CAR: "car"}
-"""Codes of `StepResult.collision` and the kind names reported to users."""
+NO_COLLISION, WALL, CAR, DIVERGED = 0, 1, 2, 3
+COLLISION_KINDS = {NO_COLLISION: None, WALL: "wall", CAR: "car", DIVERGED: "diverged"}
+"""Codes of `StepResult.collision` and the kind names reported to users.
+
+``diverged``: the linear-tyre model blew up (it can, as in the F1TENTH gym, e.g. when
+braking hard in a turn); the car is put back at its last finite state, stopped, and
+the step counts as a crash so the episode ends cleanly instead of spreading NaN."""
 
 PARALLEL_MIN_WORLDS = 8
 """Below this many worlds the kernels run on one thread (see `SimConfig.threads`)."""
@@ -160,6 +164,7 @@ class Simulator:
         self.time = np.zeros(n)
         self.peak_lat_acc = np.zeros((n, N_CARS))
         self._targets = np.zeros((n, N_CARS, 2))
+        self._previous = np.zeros_like(self.state)
         self._lat_acc = np.zeros((n, N_CARS))
         self._corners = np.zeros((n, N_CARS, 4, 2))
         self._scans = np.zeros((n, N_CARS, b), dtype=np.float32)
@@ -229,15 +234,31 @@ class Simulator:
         np.clip(actions[..., 0], -STEER_LIMIT, STEER_LIMIT, out=self._targets[..., 0])
         np.clip(actions[..., 1], *SPEED_LIMITS, out=self._targets[..., 1])
         cfg = self.config
+        self._previous[:] = self.state
         with numba_threads(self._threads):
             dynamics.step_worlds(
                 self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay,
                 cfg.physics_dt, cfg.n_substeps, cfg.friction_limited, self._lat_acc,
             )
+            diverged = self._recover_diverged()
             self._sense()
+        if diverged is not None:
+            self._collision[diverged] = DIVERGED
         np.maximum(self.peak_lat_acc, self._lat_acc, out=self.peak_lat_acc)
         self.time += cfg.control_dt
         return self._result()
+
+    def _recover_diverged(self) -> np.ndarray | None:
+        """Cars whose state is no longer finite: restore their last state, stopped."""
+        bad = ~np.isfinite(self.state).all(axis=2)
+        if not bad.any():
+            return None
+        self.state[bad] = self._previous[bad]
+        self.state[bad, dynamics.V] = 0.0
+        self.state[bad, dynamics.YAW_RATE] = 0.0
+        self.state[bad, dynamics.BETA] = 0.0
+        self._lat_acc[bad] = 0.0
+        return bad
 
     def _check_actions(self, actions: np.ndarray) -> None:
         shape = (self.n_worlds, N_CARS, 2)
@@ -255,7 +276,9 @@ class Simulator:
         poses = np.ascontiguousarray(self.state[..., [dynamics.X, dynamics.Y, dynamics.YAW]])
         collisions.car_corners(poses, self._dims, self._corners)
         cfg = self.config
-        if cfg.collisions:
+        if not cfg.collisions:
+            self._collision[:] = NO_COLLISION
+        else:
             collisions.wall_collisions(
                 poses, self._corners, self.grid, self.occupied, self.resolution, self.origin, self._wall_hit
             )

@@ -315,7 +315,14 @@ def _unpack(archive: Path, into: Path) -> Path:
     """Extract safely (no absolute paths, links out or devices); return the top folder."""
     try:
         with tarfile.open(archive, "r:*") as tar:
-            tar.extractall(into, filter="data")
+            if hasattr(tarfile, "data_filter"):
+                tar.extractall(into, filter="data")
+            else:  # Python < 3.10.12: only plain files and folders, inside `into`
+                for member in tar.getmembers():
+                    target = (into / member.name).resolve()
+                    if not (member.isfile() or member.isdir()) or into.resolve() not in target.parents:
+                        raise tarfile.TarError(f"unsafe member {member.name!r}")
+                tar.extractall(into)
     except (tarfile.TarError, OSError, EOFError) as err:
         raise DownloadError(f"{archive.name}: not a readable .tar.gz archive ({err})") from err
     entries = [p for p in into.iterdir()]
