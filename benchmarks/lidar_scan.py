@@ -6,7 +6,8 @@ Usage::
 
 Poses are drawn on the free space around the centerline (±0.6 m lateral, any yaw); in
 the batched run the opponent sits 1–4 m ahead of the ego, so both cars are visible.
-Compile time is excluded (one warm-up call first). "brute" visits, for each scan, every
+Compile time is excluded (one warm-up call first). Walls are one-sided (oriented from
+the occupancy grid: back faces skipped) unless said otherwise. "brute force" visits, for each scan, every
 beam × every segment listed in the sensor's grid cell: the cost of skipping the sweep.
 """
 from __future__ import annotations
@@ -68,13 +69,15 @@ def _poses_on_track(tracks: Path, n: int, rng: np.random.Generator) -> tuple[np.
     return np.column_stack([p, rng.uniform(-math.pi, math.pi, n)]), (k, xy, normal)
 
 
-def _time(fn, repeats: int) -> float:
+def _time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Best of ``repeats`` after a warm-up call. ``time.process_time`` (CPU seconds) keeps
+    single-thread numbers honest on a shared, oversubscribed machine."""
     fn()
     best = math.inf
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, clock() - t)
     return best
 
 
@@ -90,11 +93,12 @@ def main() -> None:
     walls = occ.wall_segments()
     t_walls = time.perf_counter() - t
     t = time.perf_counter()
-    grid = SegmentGrid.build(walls)
+    grid = SegmentGrid.build(walls, occupancy=(occ.occupied, occ.resolution, occ.origin))
     t_grid = time.perf_counter() - t
+    two_sided = SegmentGrid.build(walls)
     mib = (grid.sensor.items.nbytes + grid.sensor.start.nbytes + grid.contact.items.nbytes) / 2**20
     print(f"Austin: {len(walls)} wall segments (traced in {t_walls:.2f} s), grid built in {t_grid:.2f} s, "
-          f"{mib:.1f} MiB, {len(grid.sensor.items) / (grid.sensor.nx * grid.sensor.ny):.0f} segments/cell")
+          f"{mib:.1f} MiB, {grid.one_sided.mean():.1%} one-sided")
     rng = np.random.default_rng(0)
     poses, _ = _poses_on_track(tracks, args.poses, rng)
     cfg = LidarConfig()
@@ -103,15 +107,16 @@ def main() -> None:
         layout = cfg.beam_view(stride)
         b = len(layout.angles)
         out = np.empty((len(poses), b), np.float32)
-        sweep = _time(lambda: _scan_many(poses, grid, layout, cfg.range_max, out), 3) / len(poses)
+        sweep = _time(lambda: _scan_many(poses, grid, layout, cfg.range_max, out), 3, time.process_time) / len(poses)
+        sweep2 = _time(lambda: _scan_many(poses, two_sided, layout, cfg.range_max, out), 3, time.process_time) / len(poses)
         sub = poses[:200]
-        brute = _time(lambda: _brute_many(sub, grid, layout.angles, cfg.range_max, out), 1) / len(sub)
+        brute = _time(lambda: _brute_many(sub, two_sided, layout.angles, cfg.range_max, out), 1, time.process_time) / len(sub)
         ref = np.empty((len(sub), b), np.float32)
-        _brute_many(sub, grid, layout.angles, cfg.range_max, ref)
+        _brute_many(sub, two_sided, layout.angles, cfg.range_max, ref)
         _scan_many(sub, grid, layout, cfg.range_max, out[: len(sub)])
         err = np.abs(out[: len(sub)] - ref).max()
-        print(f"{b:5d} beams, one core: sweep {sweep * 1e6:7.2f} µs/scan, brute {brute * 1e6:8.1f} µs/scan "
-              f"(max |sweep - brute| = {err:.1e} m)")
+        print(f"{b:5d} beams, one core (CPU time): sweep {sweep * 1e6:6.2f} µs/scan (two-sided walls {sweep2 * 1e6:6.2f}), "
+              f"brute force {brute * 1e6:8.1f} µs/scan (max |sweep - brute| = {err:.1e} m)")
 
     nb.set_num_threads(min(args.threads, nb.config.NUMBA_NUM_THREADS))
     n = args.worlds

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field, fields
 @dataclass
 class Args:
     set: str = field(default="austin_grid_v1", metadata={"help": "scenario set name or JSON path"})
-    out: str = field(default="runs/demos/austin_lattice", metadata={"help": "dataset folder (resumed if it holds the same config)"})
+    out: str = field(default="runs/demos/austin_lattice",
+                     metadata={"help": "dataset folder (resumed if it holds the same config)"})
     expert: str = field(default="lattice", metadata={"help": "agent spec driving the ego"})
     workers: int = field(default=2, metadata={"help": "parallel processes"})
     chunk_size: int = field(default=40, metadata={"help": "scenarios simulated together (one shard each)"})

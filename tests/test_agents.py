@@ -453,3 +453,38 @@ def test_learned_file_errors(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"junk")
     with pytest.raises(AgentError, match="cannot load .* as TorchScript"):
         LearnedAgent(tmp_path / "bad.pt")
+
+
+def test_follow_the_gap_laps_a_procedural_track():
+    """Integration: one standing-start lap of procedural:0 in the simulator, no collision."""
+    from f1tenth_h2h.sim.simulator import SimConfig, Simulator
+    from f1tenth_h2h.track import load_track
+
+    track = load_track("procedural:0")
+    curve = track.centerline
+    config = SimConfig(beam_stride=8)
+    sim = Simulator.from_track(track, 1, config=config)
+    poses = np.zeros((1, 2, 3))
+    poses[0, 0, :2], poses[0, 0, 2] = curve.position(0.0), curve.heading_at(0.0)
+    poses[0, 1, :2] = 1e4  # the other car parked far off the map
+    res = sim.reset(poses)
+    ftg, actions = FollowTheGap(lidar=config.lidar), np.zeros((1, 2, 2))
+    s_prev, progress = 0.0, 0.0
+    for _ in range(int(40.0 / config.control_dt)):
+        actions[0, 0] = ftg.act({"scan": res.scans[0, 0], "speed": res.state[0, 0, 3:4]})
+        res = sim.step(actions)
+        assert res.collision[0, 0] == 0, f"collided after {progress:.1f} m"
+        s, _ = curve.project(res.state[0, 0, :2], s_hint=s_prev)
+        progress += float(curve.progress(s_prev, s))
+        s_prev = s
+        if progress >= curve.length:
+            break
+    assert progress >= curve.length
+
+
+def test_check_agent_on_a_track_uses_its_walls():
+    from f1tenth_h2h.track import load_track
+
+    track = load_track("procedural:0")
+    check_agent("pure_pursuit", n_steps=10, track=track, line="left", speed_scale=0.8)
+    check_agent("follow_the_gap", n_steps=10, track=track)

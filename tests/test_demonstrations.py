@@ -177,3 +177,21 @@ def test_not_a_dataset_is_a_clear_error(tmp_path):
     (tmp_path / "index.json").write_text(json.dumps({"format": "something else"}))
     with pytest.raises(DatasetError, match="format is 'something else'"):
         DemonstrationDataset(tmp_path)
+
+
+def test_recipe_collects_a_scenario_set_file(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from f1tenth_h2h.scenarios import save_scenario_set
+
+    lengths = {TRACK: float(load_track(TRACK).length)}
+    set_file = save_scenario_set(_scenarios()[:2], tmp_path / "tiny_v1.json", track_lengths=lengths)
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "collect_demos.py"
+    out = tmp_path / "demos"
+    res = subprocess.run([sys.executable, str(recipe), "--set", str(set_file), "--out", str(out), "--workers", "1",
+                          "--expert", "pure_pursuit"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    ds = DemonstrationDataset(out)
+    assert len(ds) == 2 and ds.config["scenario_set"] == "tiny_v1" and "'episodes': 2" in res.stdout

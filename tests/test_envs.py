@@ -113,9 +113,12 @@ def test_start_poses_follow_the_scenario(track):
     wl, wr = track.widths_at(13.0)
     assert d_opp == pytest.approx(wl - 0.35 * (wl + wr), abs=0.08)  # left line: 35 % from the left
     assert abs(d_ego) < 0.08
-    # the opponent 3 m ahead, 0.33 m to the left, shows up a few degrees left of forward
-    ahead = obs["ego"]["scan"][720 - 40 : 720 + 41]
-    assert ahead.min() < 2.8 and np.argmin(ahead) > 40
+    # the opponent, 3 m ahead along the track, shows up in the scan where its pose says
+    ex, ey, eyaw = obs["ego"]["pose"]
+    ox, oy, _ = obs["opponent"]["pose"]
+    bearing = np.angle(np.exp(1j * (np.arctan2(oy - ey, ox - ex) - eyaw)))
+    beam = int(round(bearing / (2 * np.pi / 1440))) + 720
+    assert obs["ego"]["scan"][beam] == pytest.approx(np.hypot(ox - ex, oy - ey) - 0.29, abs=0.15)
 
 
 def test_reward_is_progress_minus_collision():

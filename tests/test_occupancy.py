@@ -116,6 +116,19 @@ def test_wall_segments_diagonal_edge_is_simplified():
     _check_on_pixel_boundary(OccupancyMap(occupied, 0.1, (0.0, 0.0)), walls)
 
 
+def test_wall_tolerance_trades_count_for_fidelity():
+    # a free disc: raw marching squares has many vertices, a coarse tolerance few
+    c = np.arange(80) - 39.5
+    occupied = np.hypot(*np.meshgrid(c, c)) > 30
+    occ = OccupancyMap(occupied, 0.1, (0.0, 0.0))
+    raw, default, coarse = (occ.wall_segments(t) for t in (0.0, None, 0.1))
+    assert len(raw) > len(default) > len(coarse)
+    for walls in (raw, default, coarse):
+        _check_on_pixel_boundary(occ, walls)
+    with pytest.raises(ValueError, match="tolerance must be >= 0 metres"):
+        occ.wall_segments(-1.0)
+
+
 def test_bad_construction():
     with pytest.raises(TrackFormatError, match=r"non-empty \(H, W\) array, got shape \(3,\)"):
         OccupancyMap(np.zeros(3, dtype=bool), 0.1, (0, 0))

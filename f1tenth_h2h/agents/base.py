@@ -14,14 +14,7 @@ import numpy as np
 
 from f1tenth_h2h.errors import AgentError
 
-STEER_LIMIT = 0.4189
-"""Steering-angle limit exposed to agents, rad (SPEC §1 "Action limits")."""
-SPEED_MIN = -5.0
-"""Lowest speed command, m/s."""
-SPEED_MAX = 17.9
-"""Highest speed command, m/s (the real car's top speed)."""
-ACTION_LOW = np.array([-STEER_LIMIT, SPEED_MIN])
-ACTION_HIGH = np.array([STEER_LIMIT, SPEED_MAX])
+from f1tenth_h2h.limits import ACTION_HIGH, ACTION_LOW, SPEED_MAX, SPEED_MIN, STEER_LIMIT  # noqa: F401 (re-exported)
 
 _NAMES = ("steer", "speed")
 _TOLERANCE = 1e-5  # float32 rounding of the limits (np.float32(0.4189) > 0.4189) is not a fault
@@ -140,10 +133,11 @@ class SafeAgent:
             return actions, [f"{self.source} raised {type(err).__name__}: {err}"] * k
         if raw.shape != (k, 2):
             return actions, [f"{self.source} returned batched actions of shape {raw.shape}; expected ({k}, 2)"] * k
-        faults: list[str | None] = []
-        for i in range(k):
-            arr, problem = _check(raw[i], self.source)
-            faults.append(problem)
-            if arr is not None:
-                actions[i] = arr
+        # vectorised check; only rows that fail get the (slow) per-row description
+        ok = np.isfinite(raw).all(axis=1)
+        ok &= ((raw >= ACTION_LOW - _TOLERANCE) & (raw <= ACTION_HIGH + _TOLERANCE)).all(axis=1)
+        actions[ok] = np.clip(raw[ok], ACTION_LOW, ACTION_HIGH)
+        faults: list[str | None] = [None] * k
+        for i in np.flatnonzero(~ok):
+            faults[i] = _check(raw[i], self.source)[1]
         return actions, faults

@@ -41,7 +41,7 @@ def synthetic_scan(
         t = (ap[..., 0] * e[..., 1] - ap[..., 1] * e[..., 0]) / denom
         u = (ap[..., 0] * d[..., 1] - ap[..., 1] * d[..., 0]) / denom
     hit = (np.abs(denom) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
-    t = np.where(hit, t, np.inf).min(axis=1)
+    t = np.where(hit, t, np.inf).min(axis=1, initial=np.inf)
     return np.minimum(t, max_range).astype(np.float32)
 
 
@@ -72,16 +72,23 @@ def synthetic_observation(segments: np.ndarray, pose: np.ndarray, speed: float, 
 def _episode(n_steps: int, n_beams: int, rng: np.random.Generator, track: Any = None, **layout) -> list[dict]:
     """Observations of a car drifting along a corridor, or along ``track``'s centerline if given."""
     obs = []
-    if track is not None:
+    if track is not None:  # scans from the simulator's exact LiDAR (numpy ray casting is too slow here)
+        from f1tenth_h2h.sim.lidar import LidarConfig
+        from f1tenth_h2h.sim.simulator import SimConfig, Simulator
+
+        full = 1440 if 1440 % n_beams == 0 else n_beams
+        lidar = LidarConfig(n_beams=full, fov=layout.get("fov", 2.0 * math.pi), layout=layout.get("layout", "circle"))
+        sim = Simulator.from_track(track, 1, config=SimConfig(lidar=lidar, beam_stride=full // n_beams))
         curve = track.centerline
-        walls = track.walls
         s0 = float(rng.uniform(0, curve.length))
         for i in range(n_steps):
             s = s0 + 0.1 * i
             xy = np.asarray(curve.position(s), dtype=float) + rng.normal(0, 0.05, 2)
             pose = np.array([xy[0], xy[1], float(curve.heading_at(s)) + rng.normal(0, 0.02)])
-            sd = curve.project(pose[:2])
-            obs.append(synthetic_observation(walls, pose, 3.0 + 0.05 * i, n_beams, frenet=sd, **layout))
+            scan = sim.reset(np.array([[pose, [1e4, 1e4, 0.0]]])).scans[0, 0].copy()
+            o = synthetic_observation(np.zeros((0, 4)), pose, 3.0 + 0.05 * i, n_beams, frenet=curve.project(pose[:2]))
+            o["scan"] = scan
+            obs.append(o)
         return obs
     walls = corridor_segments()
     for i in range(n_steps):

@@ -81,7 +81,7 @@ _GEOM_SAMPLES = 10  # curvature/corridor samples along the lateral transition
 _X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
 # params vector
 (_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
- _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT) = range(22)
+ _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT, _P_THIN) = range(23)
 
 
 def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
@@ -111,25 +111,33 @@ def _row(table, ds, s):
     t = u - fi
     i0 = int(fi) % n
     i1 = (i0 + 1) % n
-    a = table[i0]
-    c = table[i1]
     r = 1.0 - t
-    return (a[0] * r + c[0] * t, a[1] * r + c[1] * t, a[2] * r + c[2] * t, a[3] * r + c[3] * t,
-            a[4] * r + c[4] * t, a[5] * r + c[5] * t, a[6] * r + c[6] * t, a[7] * r + c[7] * t)
+    return (table[i0, 0] * r + table[i1, 0] * t, table[i0, 1] * r + table[i1, 1] * t,
+            table[i0, 2] * r + table[i1, 2] * t, table[i0, 3] * r + table[i1, 3] * t,
+            table[i0, 4] * r + table[i1, 4] * t, table[i0, 5] * r + table[i1, 5] * t,
+            table[i0, 6] * r + table[i1, 6] * t, table[i0, 7] * r + table[i1, 7] * t)
 
 
 @njit(cache=True)
-def _lateral(x, d0, big_d1, b):
-    """Quintic ``d(x)`` on ``x ∈ [0, 1]`` and its first two x-derivatives (d''(0) = 0 start)."""
+def _lateral(x, d0, big_d1, big_d2, d_target):
+    """Quintic ``d(x)``, ``x ∈ [0, 1]``, from ``(d0, D1, D2)`` to ``(d_target, 0, 0)``, with its x-derivatives.
+
+    ``D1``, ``D2`` are the start derivatives with respect to ``x`` (``L·d'``, ``L²·d''``);
+    past ``x = 1`` the path stays at ``d_target``.
+    """
     if x >= 1.0:
-        return d0 + big_d1 + b, 0.0, 0.0
-    a3 = 10.0 * b + 4.0 * big_d1
-    a4 = -15.0 * b - 7.0 * big_d1
-    a5 = 6.0 * b + 3.0 * big_d1
+        return d_target, 0.0, 0.0
+    b = d_target - d0 - big_d1 - 0.5 * big_d2
+    c1 = -big_d1 - big_d2
+    c2 = -big_d2
+    a3 = 10.0 * b - 4.0 * c1 + 0.5 * c2
+    a4 = -15.0 * b + 7.0 * c1 - c2
+    a5 = 6.0 * b - 3.0 * c1 + 0.5 * c2
+    a2 = 0.5 * big_d2
     x2 = x * x
-    d = d0 + big_d1 * x + x2 * x * (a3 + x * (a4 + x * a5))
-    d1 = big_d1 + x2 * (3.0 * a3 + x * (4.0 * a4 + 5.0 * x * a5))
-    d2 = x * (6.0 * a3 + x * (12.0 * a4 + 20.0 * x * a5))
+    d = d0 + x * (big_d1 + x * (a2 + x * (a3 + x * (a4 + x * a5))))
+    d1 = big_d1 + x * (2.0 * a2 + x * (3.0 * a3 + x * (4.0 * a4 + 5.0 * x * a5)))
+    d2 = 2.0 * a2 + x * (6.0 * a3 + x * (12.0 * a4 + 20.0 * x * a5))
     return d, d1, d2
 
 
@@ -145,8 +153,12 @@ def _path_curvature(kr, d, dp, dpp):
 
 
 @njit(cache=True)
-def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
-    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car."""
+def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g, thin):
+    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car.
+
+    Consecutive returns closer than ``thin`` to the last kept one are skipped: a wall seen
+    by 1440 beams is kept at ``thin`` spacing, so clearances are off by at most ``thin``.
+    """
     n = scan.shape[0]
     cy_ = math.cos(yaw)
     sy_ = math.sin(yaw)
@@ -155,6 +167,9 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
     pc = np.empty(n, np.int64)
     m = 0
     half = 0.5 * g * cell
+    kx = 1e300
+    ky = 1e300
+    thin2 = thin * thin
     for b in range(n):
         r = scan[b]
         if not (r < rmax) or r > reach:
@@ -163,6 +178,10 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
         sa = sin_a[b] * cy_ + cos_a[b] * sy_
         lx = r * ca
         ly = r * sa
+        if (lx - kx) ** 2 + (ly - ky) ** 2 < thin2:  # within `thin` of the last kept return
+            continue
+        kx = lx
+        ky = ly
         ix = int(math.floor((lx + half) / cell))
         iy = int(math.floor((ly + half) / cell))
         if ix < 0 or iy < 0 or ix >= g or iy >= g:
@@ -188,18 +207,16 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
 
 
 @njit(cache=True)
-def _clearance(qx, qy, x, y, ox, oy, start, cell, g, d_c):
-    """Distance from world point ``q`` to the nearest binned obstacle, capped at ``d_c``."""
+def _clearance2(qx, qy, x, y, ox, oy, start, cell, g, best):
+    """Squared distance from world point ``q`` to the nearest binned obstacle, or ``best`` if none is closer.
+
+    With ``best ≤ cell²`` the 3 × 3 cells around ``q`` hold every candidate.
+    """
     half = 0.5 * g * cell
     ix = int(math.floor((qx - x + half) / cell))
     iy = int(math.floor((qy - y + half) / cell))
-    best = d_c * d_c
-    for jy in range(iy - 1, iy + 2):
-        if jy < 0 or jy >= g:
-            continue
-        for jx in range(ix - 1, ix + 2):
-            if jx < 0 or jx >= g:
-                continue
+    for jy in range(max(iy - 1, 0), min(iy + 2, g)):
+        for jx in range(max(ix - 1, 0), min(ix + 2, g)):
             c = jy * g + jx
             for k in range(start[c], start[c + 1]):
                 dx = ox[k] - qx
@@ -207,7 +224,7 @@ def _clearance(qx, qy, x, y, ox, oy, start, cell, g, d_c):
                 d2 = dx * dx + dy * dy
                 if d2 < best:
                     best = d2
-    return math.sqrt(best)
+    return best
 
 
 @njit(cache=True)
@@ -225,26 +242,29 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     # plan, absorbs the tracking error); from the measured d with zero slope after a reset,
     # past the old plan's end, or when the car is more than `_P_REINIT` off it
     dp0 = 0.0
+    dpp0 = 0.0
     if prev[1] > 0.0:
         u = ((s0 - prev[0]) % length) / prev[1]
-        dq, dq1, _ = _lateral(min(u, 1.0), prev[2], prev[3], prev[4])
+        dq, dq1, dq2 = _lateral(min(u, 1.0), prev[2], prev[3], prev[4], prev[5])
         if u < 2.0 and abs(dq - d0) < p[_P_REINIT]:
             d0 = dq
             dp0 = dq1 / prev[1]
+            dpp0 = dq2 / (prev[1] * prev[1])
     lat_len = min(max(p[_P_TLAT] * v0, p[_P_LMIN]), p[_P_LMAX])
     big_d1 = dp0 * lat_len
+    big_d2 = dpp0 * lat_len * lat_len
     # obstacles: every point any candidate reaches lies within `reach - d_c` of the car
     vtop = max(v0, p[_P_VCAP])
     reach = vtop * dt * n_points + 2.0 + d_c
     g = int(math.ceil(2.0 * reach / d_c)) + 2
-    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p[_P_RMAX], reach, d_c, g)
+    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p[_P_RMAX], reach, d_c, g, p[_P_THIN])
     # geometric checks per offset along the transition
     geo_ok = np.ones(n_off, np.bool_)
     for j in range(n_off):
-        b = offsets[j] - d0 - big_d1
+        goal = offsets[j]
         for m in range(1, _GEOM_SAMPLES + 1):
             xs = m / _GEOM_SAMPLES
-            d, d1, d2 = _lateral(xs, d0, big_d1, b)
+            d, d1, d2 = _lateral(xs, d0, big_d1, big_d2, goal)
             row = _row(table, ds, s0 + xs * lat_len)
             kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
             if abs(kap) > p[_P_KMAX] or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]:
@@ -255,32 +275,33 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     bj, bk, aj, ak = -1, -1, 0, 0
     for k in range(n_sc):
         for j in range(n_off):
-            b = offsets[j] - d0 - big_d1
+            goal = offsets[j]
             v = v0
             sd = 0.0
             acc = 0.0
-            dmin = d_c
+            dmin2 = d_c * d_c
             ok = geo_ok[j]
+            row = row0
+            d = d0
+            d1 = big_d1
             for i in range(n_points):
-                row = _row(table, ds, s0 + sd)
                 target = scales[k] * row[_SPEED]
                 v = v + min(max(target - v, -p[_P_ADEC] * dt), p[_P_AACC] * dt)
-                xs = sd / lat_len
-                d, d1, _ = _lateral(xs, d0, big_d1, b)
                 q = 1.0 - row[_KAPPA] * d
                 dp = d1 / lat_len
-                sd += v * dt / math.sqrt(max(q * q + dp * dp, 1e-6))
+                sd += v * dt / math.sqrt(max(q * q + dp * dp, 1e-6))  # path length → reference arc length
                 acc += 1.0 - v / vmax
                 row = _row(table, ds, s0 + sd)
-                d, d1, d2 = _lateral(sd / lat_len, d0, big_d1, b)
+                d, d1, d2 = _lateral(sd / lat_len, d0, big_d1, big_d2, goal)
                 qx = row[_X] + row[_NX] * d
                 qy = row[_Y] + row[_NY] * d
-                dmin = min(dmin, _clearance(qx, qy, x, y, ox, oy, start, d_c, g, d_c))
+                dmin2 = min(dmin2, _clearance2(qx, qy, x, y, ox, oy, start, d_c, g, dmin2))
                 if ok:
                     kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
                     if (v * v * abs(kap) > p[_P_ALAT] or abs(kap) > p[_P_KMAX]
                             or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]):
                         ok = False
+            dmin = math.sqrt(dmin2)
             pen = max(0.0, 1.0 - dmin / d_c)
             speed_term[j, k] = acc / n_points
             clear_term[j, k] = p[_P_LAMBDA] * pen * pen
@@ -296,7 +317,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
         bj, bk = aj, ak
     # Pure Pursuit on the chosen path
     ld = min(max(p[_P_LD0] + p[_P_LDGAIN] * v0, p[_P_LD0]), p[_P_LDMAX])
-    d, _, _ = _lateral(ld / lat_len, d0, big_d1, offsets[bj] - d0 - big_d1)
+    d, _, _ = _lateral(ld / lat_len, d0, big_d1, big_d2, offsets[bj])
     row = _row(table, ds, s0 + ld)
     gx = row[_X] + row[_NX] * d - x
     gy = row[_Y] + row[_NY] * d - y
@@ -309,7 +330,8 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     prev[1] = lat_len
     prev[2] = d0
     prev[3] = big_d1
-    prev[4] = offsets[bj] - d0 - big_d1
+    prev[4] = big_d2
+    prev[5] = offsets[bj]
     return steer, speed, bj, bk, fallback
 
 
@@ -391,7 +413,7 @@ class LatticePlanner:
         wheelbase: float = 0.33,
         edge_margin: float = 0.05,
         half_width: float = 0.155,
-        lookahead: tuple[float, float, float] = (0.6, 0.15, 2.0),
+        lookahead: tuple[float, float, float] = (0.5, 0.1, 1.5),
         speed_cap: float | None = None,
         reference: "ReferenceLine | Any | None" = None,
         corridor: float = 1.1,
@@ -433,11 +455,11 @@ class LatticePlanner:
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
         self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
                                 math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
-                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.3], dtype=np.float64)
+                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, 0.05], dtype=np.float64)
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None
-        self._prev: np.ndarray | None = None  # (K, 5) chosen path: s_start, L, d0, D1, b
+        self._prev: np.ndarray | None = None  # (K, 6) chosen path: s_start, L, d0, D1, D2, target
         self.last_plan: dict[str, np.ndarray] = {}
         self.infeasible_steps = 0
 
@@ -489,7 +511,7 @@ class LatticePlanner:
         choice = np.empty((k, 2), np.int64)
         fallback = np.empty(k, np.bool_)
         if self._prev is None or len(self._prev) != k:
-            self._prev = np.zeros((k, 5))
+            self._prev = np.zeros((k, 6))
         _plan_batch(self._table, self._curve.ds, self._curve.length, self.offsets, self.speed_scales,
                     self.params, pose, speed, s, d, last, self._prev, scans, cos_a, sin_a, N_POINTS,
                     speed_term, clear_term, feasible, out, choice, fallback)

@@ -25,6 +25,7 @@ torch, stable-baselines3 and onnxruntime are imported only when a file is loaded
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any, Callable
@@ -153,7 +154,9 @@ class _TorchScriptRunner:
     def __init__(self, path: Path, device: str = "cpu", n_beams: int | None = None, **_: Any):
         torch = _need("torch", f"loading TorchScript model {path}", "torch")
         try:
-            self.module = torch.jit.load(str(path), map_location=device)
+            with warnings.catch_warnings():  # torch >= 2.9 deprecates TorchScript; it still loads
+                warnings.simplefilter("ignore", DeprecationWarning)
+                self.module = torch.jit.load(str(path), map_location=device)
         except Exception as err:
             raise AgentError(f"cannot load {path} as TorchScript (torch.jit.load): {err}") from err
         self.module.eval()

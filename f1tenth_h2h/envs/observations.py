@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from f1tenth_h2h.sim.simulator import SPEED_LIMITS, STEER_LIMIT
+from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
 
 OBS_KEYS = ("scan", "speed", "pose", "velocity", "yaw_rate", "steer", "frenet")
 """Keys of a full observation; see `observation_space` for shapes and units."""
@@ -19,8 +19,8 @@ VIEWS = ("full", "end2race")
 def action_space() -> spaces.Box:
     """``(steer [rad], speed [m/s])`` with the limits exposed to agents."""
     return spaces.Box(
-        low=np.array([-STEER_LIMIT, SPEED_LIMITS[0]], dtype=np.float32),
-        high=np.array([STEER_LIMIT, SPEED_LIMITS[1]], dtype=np.float32),
+        low=np.array([-STEER_LIMIT, SPEED_MIN], dtype=np.float32),
+        high=np.array([STEER_LIMIT, SPEED_MAX], dtype=np.float32),
         dtype=np.float32,
     )
 

@@ -102,8 +102,8 @@ class SegmentGrid(NamedTuple):
         one_sided = np.zeros(len(seg), dtype=np.bool_)
         if occupancy is not None:
             seg, one_sided = orient_segments(seg, *occupancy)
-        return cls(seg, one_sided, _table(seg, float(reach), float(cell_size)),
-                   _table(seg, float(contact_reach), float(contact_cell_size)))
+        return cls(seg, one_sided, _table(seg, one_sided, float(reach), float(cell_size), True),
+                   _table(seg, one_sided, float(contact_reach), float(contact_cell_size), False))
 
     @property
     def n_segments(self) -> int:
@@ -158,7 +158,9 @@ def orient_segments(
     return np.ascontiguousarray(seg), (left_occ & right_free) | flip
 
 
-def _table(seg: np.ndarray, reach: float, cell: float) -> CellTable:
+def _table(seg: np.ndarray, one_sided: np.ndarray, reach: float, cell: float, cull: bool) -> CellTable:
+    """With ``cull``, a one-sided segment is left out of the cells lying wholly on its
+    occupied side: no sensor there could see its front (the scan would skip it anyway)."""
     if seg.shape[0] == 0:
         return CellTable(0.0, 0.0, cell, 1, 1, reach, np.zeros(2, np.int64), np.zeros(0, np.int32))
     x0 = float(min(seg[:, 0].min(), seg[:, 2].min())) - reach
@@ -173,16 +175,16 @@ def _table(seg: np.ndarray, reach: float, cell: float) -> CellTable:
             f"cell_size={cell}); are the segments in metres?"
         )
     counts = np.zeros(nx * ny + 1, np.int64)
-    _fill(seg, x0, y0, cell, nx, ny, reach, counts, np.zeros(0, np.int32), False)
+    _fill(seg, one_sided, cull, x0, y0, cell, nx, ny, reach, counts, np.zeros(0, np.int32), False)
     start = np.zeros(nx * ny + 1, np.int64)
     np.cumsum(counts[:-1], out=start[1:])
     items = np.empty(int(start[-1]), np.int32)
-    _fill(seg, x0, y0, cell, nx, ny, reach, start.copy(), items, True)
+    _fill(seg, one_sided, cull, x0, y0, cell, nx, ny, reach, start.copy(), items, True)
     return CellTable(x0, y0, cell, nx, ny, reach, start, items)
 
 
 @nb.njit(cache=True)
-def _fill(seg, x0, y0, cell, nx, ny, reach, cursor, items, write):
+def _fill(seg, one_sided, cull, x0, y0, cell, nx, ny, reach, cursor, items, write):
     """Pass 1 (``write=False``): count per cell into ``cursor``; pass 2: write items."""
     pad = reach + 0.5 * math.sqrt(2.0) * cell
     pad2 = pad * pad
@@ -196,6 +198,8 @@ def _fill(seg, x0, y0, cell, nx, ny, reach, cursor, items, write):
             cy = y0 + (iy + 0.5) * cell
             for ix in range(ix0, ix1 + 1):
                 cx = x0 + (ix + 0.5) * cell
+                if cull and one_sided[j] and _left_of(ax, ay, bx, by, cx, cy, 0.5 * cell):
+                    continue
                 if point_segment_dist2(cx, cy, ax, ay, bx, by) <= pad2:
                     c = iy * nx + ix
                     if write:
@@ -203,6 +207,17 @@ def _fill(seg, x0, y0, cell, nx, ny, reach, cursor, items, write):
                         cursor[c] += 1
                     else:
                         cursor[c] += 1
+
+
+@nb.njit(cache=True)
+def _left_of(ax, ay, bx, by, cx, cy, h):
+    """Whether the whole square of half-size ``h`` at ``(cx, cy)`` lies strictly left of line a→b."""
+    ex, ey = bx - ax, by - ay
+    for sx in (-h, h):
+        for sy in (-h, h):
+            if ex * (cy + sy - ay) - ey * (cx + sx - ax) <= 0.0:
+                return False
+    return True
 
 
 @nb.njit(cache=True, inline="always")

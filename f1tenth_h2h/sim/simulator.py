@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from f1tenth_h2h.errors import SimulationError
+from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
 from f1tenth_h2h.sim import collisions, dynamics, lidar
 from f1tenth_h2h.sim.lidar import LidarConfig
 from f1tenth_h2h.sim.params import VehicleParams, stack_params
@@ -37,9 +38,7 @@ the step counts as a crash so the episode ends cleanly instead of spreading NaN.
 PARALLEL_MIN_WORLDS = 8
 """Below this many worlds the kernels run on one thread (see `SimConfig.threads`)."""
 
-STEER_LIMIT = 0.4189
-SPEED_LIMITS = (-5.0, 17.9)
-"""Action limits exposed to agents (steer ±0.4189 rad; the real car's top speed 17.9 m/s)."""
+SPEED_LIMITS = (SPEED_MIN, SPEED_MAX)
 
 
 @dataclass(frozen=True)
@@ -149,10 +148,15 @@ class Simulator:
             raise SimulationError(f"n_worlds must be >= 1, got {n_worlds}")
         self.config = config or SimConfig()
         self.n_worlds = int(n_worlds)
-        self.grid = SegmentGrid.build(np.asarray(walls, dtype=np.float64), reach=self.config.lidar.range_max)
         self.occupied = np.ascontiguousarray(occupied, dtype=np.bool_)
         self.resolution = float(resolution)
         self.origin = np.asarray(origin[:2], dtype=np.float64)
+        # Walls oriented with occupied space on their left, so scans skip walls seen from behind.
+        self.grid = SegmentGrid.build(
+            np.asarray(walls, dtype=np.float64),
+            reach=max(10.0, self.config.lidar.range_max),
+            occupancy=(self.occupied, self.resolution, self.origin),
+        )
         self.params = stack_params(params if params is not None else VehicleParams(), self.n_worlds)
         self._dims = np.ascontiguousarray(
             self.params[..., [dynamics_param("length"), dynamics_param("width")]]

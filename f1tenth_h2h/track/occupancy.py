@@ -116,13 +116,15 @@ class OccupancyMap:
         row, col, inside = self.cells(xy)
         return np.where(inside, self.distance[row, col], np.float32(0.0))
 
-    def wall_segments(self) -> np.ndarray:
+    def wall_segments(self, tolerance: float | None = None) -> np.ndarray:
         """``(M, 4)`` float64 segments ``[x0, y0, x1, y1]`` on the free/occupied boundary.
 
         Marching squares at level 0.5 over the cell-centre values (the grid padded with
         occupied cells so every contour closes) puts each vertex exactly on the edge
-        shared by a free and an occupied cell; Douglas–Peucker with a tolerance of
-        ``0.25·resolution`` keeps a subset of those vertices and the count modest.
+        shared by a free and an occupied cell; Douglas–Peucker keeps a subset of those
+        vertices, so no segment strays more than ``tolerance`` metres (default
+        ``0.25·resolution``) from the traced boundary. On Austin: 9714 segments at
+        0.25·res, 4932 at 0.5·res, 521 at 1.0·res.
         """
         import contourpy
         import shapely
@@ -139,7 +141,10 @@ class OccupancyMap:
             return np.zeros((0, 4), dtype=np.float64)
         ids = np.repeat(np.arange(len(lines)), [len(ln) for ln in lines])
         geoms = shapely.linestrings(np.concatenate(lines), indices=ids)
-        geoms = shapely.simplify(geoms, WALL_SIMPLIFY_FRACTION * res, preserve_topology=True)
+        tol = WALL_SIMPLIFY_FRACTION * res if tolerance is None else float(tolerance)
+        if not tol >= 0:
+            raise ValueError(f"tolerance must be >= 0 metres, got {tolerance!r}")
+        geoms = shapely.simplify(geoms, tol, preserve_topology=True)
         coords, index = shapely.get_coordinates(geoms, return_index=True)
         same = index[1:] == index[:-1]
         segs = np.hstack([coords[:-1][same], coords[1:][same]])

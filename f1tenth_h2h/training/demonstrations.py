@@ -100,7 +100,8 @@ def collect_shard(
         episodes.append({**sc.to_dict(), **r, "shard": shard_name(shard), "shard_episode": j})
     wall = time.perf_counter() - t0
     meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "package_version": __version__,
-            "fingerprint": fingerprint, "shard": shard_name(shard), "scenario_ids": [sc.scenario_id for sc in scenarios],
+            "fingerprint": fingerprint, "shard": shard_name(shard),
+            "scenario_ids": [sc.scenario_id for sc in scenarios],
             "sim_seed": int(scenarios[0].seed), "n_steps": int(offsets[-1]), "wall_s": round(wall, 3),
             "loop_s": round(rec.elapsed, 3), "episodes": episodes}
     write_shard(Path(out_dir) / shard_name(shard), steps, offsets, meta)
