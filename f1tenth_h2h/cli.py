@@ -82,6 +82,27 @@ def _scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    import time
+
+    from f1tenth_h2h.evaluation import evaluate
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.sim.simulator import SimConfig
+
+    scenarios = load_scenario_set(args.scenarios)
+    if args.limit:
+        scenarios = scenarios.subset(args.limit, seed=0)
+    start = time.perf_counter()
+    result = evaluate(args.ego, scenarios, workers=args.workers, sim_config=SimConfig(beam_stride=args.beam_stride))
+    elapsed = time.perf_counter() - start
+    print(f"{args.ego} on {args.scenarios}: {len(result.records)} scenarios in {elapsed:.1f} s "
+          f"({args.workers} workers, {1440 // args.beam_stride} beams)")
+    print(result.summary_markdown())
+    if args.csv:
+        print(f"wrote {result.to_csv(args.csv)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="f1tenth-h2h", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -111,6 +132,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seconds", type=float, default=8.0)
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=_demo)
+
+    ev = sub.add_parser("evaluate", help="head-to-head evaluation of an ego agent over a scenario set")
+    ev.add_argument("ego", help='agent spec: "pure_pursuit", "follow_the_gap", "lattice", "pkg.mod:Class", ...')
+    ev.add_argument("scenarios", help='scenario set name or file, e.g. "austin_grid_v1"')
+    ev.add_argument("--workers", type=int, default=2)
+    ev.add_argument("--beam-stride", type=int, default=1, help="simulate every k-th of the 1440 beams")
+    ev.add_argument("--limit", type=int, default=0, help="evaluate a seeded subset of this many scenarios")
+    ev.add_argument("--csv", help="write per-scenario records to this CSV file")
+    ev.set_defaults(func=_evaluate)
 
     sc = sub.add_parser("scenarios", help="write the standard scenario sets for tracks")
     sc.add_argument("tracks", nargs="+", help="track names")

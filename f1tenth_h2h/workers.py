@@ -2,16 +2,32 @@
 
 Numba's OpenMP threading layer makes ``fork()`` unsafe (the child aborts with
 "fork() called from a process already using GNU OpenMP"), so workers are spawned.
-Spawned workers re-import the package; numba's on-disk cache keeps that cheap.
+Spawned workers re-import the package; numba's on-disk cache keeps that cheap. Each
+worker gets its share of the cores for numba's threads, so N workers do not run
+N × cores threads.
 """
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 
 
+def _share_cores(threads: int) -> None:
+    """Worker initializer: limit numba to this worker's share of the cores."""
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
 def process_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool of ``workers`` spawned processes."""
+    """A pool of ``workers`` spawned processes, each with ``cores // workers`` numba threads."""
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    return ProcessPoolExecutor(max_workers=int(workers), mp_context=multiprocessing.get_context("spawn"))
+    threads = max(1, (os.cpu_count() or 1) // int(workers))
+    return ProcessPoolExecutor(
+        max_workers=int(workers),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_share_cores,
+        initargs=(threads,),
+    )

@@ -18,11 +18,16 @@ range is below ``range_max``; walls count, as they do in the scan), speed scales
 * Offsets: 11 over ±0.75 m (the authors' release uses ±1.25 m on wider tracks).
   Our tracks are 2.2 m wide: a car (half width 0.155 m) at 0.75 m keeps ~0.2 m to
   the wall, and the wall term of ``J`` already makes offsets past ~0.6 m costly.
-* Lateral motion is a quintic ``d(Δs)`` in *arc length* from the current
-  ``(d, d' = (1 − κd)·tan Δψ, d'' = 0)`` to ``(offset, 0, 0)`` over
+* Lateral motion is a quintic ``d(Δs)`` in *arc length* to ``(offset, 0, 0)`` over
   ``L = clip(T_lat·v, L_min, L_max)`` metres (Frenet-optimal-trajectory style, the
   "low speed" form): unlike ``d(t)`` its geometry stays finite at a standing start,
-  so the curvature check means something at every speed.
+  so the curvature check means something at every speed. It starts from the
+  previous plan's ``(d, d', d'')`` at the car's ``s`` (Werling-style continuity);
+  from the measured ``d`` with zero slope after a reset or when the car is > 0.8 m
+  off its plan. Starting from the measured state instead makes Pure Pursuit chase
+  its own tracking error (the car drifts wide in corners).
+* Tracking: Pure Pursuit on the chosen path with lookahead ``0.5 + 0.1·v`` m capped
+  at 1.5 m (shorter than the opponent's, which cuts corners by up to 0.66 m).
 * Longitudinal: from the current speed, each 0.1 s step moves toward
   ``scale × profile(s)`` by at most the profile's own acceleration/braking limits
   (5 / 7 m/s²); the car advances ``v·dt`` along the candidate path.
@@ -387,6 +392,8 @@ class LatticePlanner:
         reference: a ready reference line instead of ``track`` + ``line``; the
             corridor is then ``±corridor`` metres.
         corridor: half width of the corridor without a track, m.
+        scan_thinning: consecutive returns closer than this to the last kept one are
+            skipped (m); clearances are then off by at most this much.
 
     Attributes:
         last_plan: details of the latest call (offsets, speed scales, ``speed_term``,
@@ -417,6 +424,7 @@ class LatticePlanner:
         speed_cap: float | None = None,
         reference: "ReferenceLine | Any | None" = None,
         corridor: float = 1.1,
+        scan_thinning: float = 0.0,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
 
@@ -455,7 +463,7 @@ class LatticePlanner:
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
         self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
                                 math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
-                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, 0.05], dtype=np.float64)
+                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, scan_thinning], dtype=np.float64)
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None

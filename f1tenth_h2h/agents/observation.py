@@ -111,6 +111,7 @@ def obs_to_vector(
         speed = np.asarray(obs["speed"], dtype=np.float32)
     except KeyError as err:
         raise AgentError(f"observation lacks key {err.args[0]!r}; got keys {sorted(obs)}") from err
+    from f1tenth_h2h.envs.observations import flat_observation
+
     beams = scan[..., ::beam_stride] if beam_stride is not None else reduce_beams(scan, n_beams)
-    speed = speed.reshape(scan.shape[:-1] + (1,))
-    return np.concatenate([beams, speed], axis=-1)
+    return flat_observation({"scan": beams, "speed": speed})

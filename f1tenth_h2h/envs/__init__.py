@@ -1,19 +1,29 @@
-"""Head-to-head environments: PettingZoo ParallelEnv, gymnasium env, SB3 VecEnv."""
+"""Head-to-head environments: PettingZoo ParallelEnv, gymnasium env, SB3 VecEnv.
+
+Names load on first use, so importing `f1tenth_h2h.envs.observations` (which agents
+do) does not pull in the simulator, PettingZoo or Stable-Baselines3.
+"""
 from __future__ import annotations
 
-from f1tenth_h2h.envs.h2h_v0 import env, parallel_env, raw_env
-from f1tenth_h2h.envs.parallel import H2HParallelEnv
-from f1tenth_h2h.envs.rewards import RewardConfig
-from f1tenth_h2h.envs.single import H2HEnv
+import importlib
+from typing import Any
 
 ENV_ID = "f1tenth_h2h/H2H-v0"
 
-__all__ = ["ENV_ID", "H2HEnv", "H2HParallelEnv", "RewardConfig", "env", "parallel_env", "raw_env", "H2HVecEnv"]
+_LAZY = {
+    "env": "f1tenth_h2h.envs.h2h_v0",
+    "parallel_env": "f1tenth_h2h.envs.h2h_v0",
+    "raw_env": "f1tenth_h2h.envs.h2h_v0",
+    "H2HParallelEnv": "f1tenth_h2h.envs.parallel",
+    "H2HEnv": "f1tenth_h2h.envs.single",
+    "H2HVecEnv": "f1tenth_h2h.envs.vec_env",
+    "RewardConfig": "f1tenth_h2h.envs.rewards",
+}
+
+__all__ = ["ENV_ID", *_LAZY]
 
 
-def __getattr__(name: str):
-    if name == "H2HVecEnv":  # imports stable-baselines3, so only on demand
-        from f1tenth_h2h.envs.vec_env import H2HVecEnv
-
-        return H2HVecEnv
-    raise AttributeError(name)
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'f1tenth_h2h.envs' has no attribute {name!r}")

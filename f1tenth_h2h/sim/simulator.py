@@ -55,7 +55,8 @@ class SimConfig:
         collisions: check car–wall and car–car collisions after every control step.
         threads: numba threads for the kernels; ``None`` uses one thread below
             `PARALLEL_MIN_WORLDS` worlds (a parallel launch costs more than it saves
-            there, and much more on a loaded machine) and all cores above.
+            there, and much more on a loaded machine) and, above, the numba thread
+            count in force when the simulator is made (``numba.set_num_threads``).
     """
 
     control_dt: float = 0.025
@@ -176,9 +177,8 @@ class Simulator:
         self._car_hit = np.zeros(n, dtype=np.bool_)
         self._collision = np.zeros((n, N_CARS), dtype=np.int8)
         self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
-        self._threads = self.config.threads or (
-            numba.config.NUMBA_NUM_THREADS if n >= PARALLEL_MIN_WORLDS else 1
-        )
+        # the caller's numba thread count (a worker process may have lowered it) is the most
+        self._threads = self.config.threads or (numba.get_num_threads() if n >= PARALLEL_MIN_WORLDS else 1)
 
     @classmethod
     def from_track(cls, track, n_worlds: int = 1, **kwargs) -> "Simulator":

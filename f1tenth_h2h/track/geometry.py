@@ -100,6 +100,15 @@ def _eval(c, h, length, u):
 
 
 @njit(cache=True)
+def _positions(c, h, length, u, out):
+    """Points of the spline at every ``u`` (numba: no per-call scipy overhead)."""
+    for i in range(u.shape[0]):
+        x, y, _, _, _, _ = _eval(c, h, length, u[i])
+        out[i, 0] = x
+        out[i, 1] = y
+
+
+@njit(cache=True)
 def _refine(c, xy, h, length, px, py, k):
     """(s, d) of point ``(px, py)`` near sample ``k``: segment projection, then Newton on the spline."""
     n = xy.shape[0]
@@ -218,7 +227,11 @@ class ClosedCurve:
     # --- evaluation at arbitrary s -----------------------------------------------------
     def position(self, s: np.ndarray | float) -> np.ndarray:
         """``(..., 2)`` points at arc lengths ``s`` (periodic)."""
-        return self._spline(self.wrap(s))
+        u = np.asarray(s, dtype=float)
+        flat = np.ascontiguousarray(u.reshape(-1))
+        out = np.empty((flat.shape[0], 2))
+        _positions(self._coef, self.ds, self.length, flat, out)
+        return out.reshape(u.shape + (2,))
 
     def _tangent(self, s: np.ndarray | float) -> np.ndarray:
         d1 = self._spline(self.wrap(s), 1)

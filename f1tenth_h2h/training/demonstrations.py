@@ -12,15 +12,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.workers import process_pool
 from f1tenth_h2h.training.dataset import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -231,12 +231,7 @@ def collect_demonstrations(
                 save_index()
                 bar.update(len(a[2]))
         else:
-            # spawn, not fork: the parent may already run numba's OpenMP threads, and a forked
-            # child of an OpenMP process is terminated by libgomp
-            ctx = multiprocessing.get_context("spawn")
-            n = min(workers, len(todo))
-            with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_share_cores,
-                                     initargs=(max(1, (os.cpu_count() or 1) // n),)) as pool:
+            with process_pool(min(workers, len(todo))) as pool:
                 futures = {pool.submit(collect_shard, *a): a for a in args}
                 for fut in as_completed(futures):
                     a = futures[fut]
@@ -247,13 +242,6 @@ def collect_demonstrations(
         bar.close()
     write_readme(out, index)
     return out
-
-
-def _share_cores(threads: int) -> None:
-    """Worker initializer: split the cores between workers instead of each taking all."""
-    import numba
-
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
 
 
 def _check_existing(out: Path, config: dict, fingerprint: str) -> None:

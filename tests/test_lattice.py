@@ -1,0 +1,148 @@
+"""Lattice-planner expert: known-answer costs, obstacle avoidance, feasibility, determinism, a lap."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.agents.checks import synthetic_scan
+from f1tenth_h2h.agents.lattice import DEFAULT_OFFSETS, DEFAULT_SPEED_SCALES, LatticePlanner, lattice_cost
+from f1tenth_h2h.errors import AgentError
+from f1tenth_h2h.track.geometry import ClosedCurve
+from f1tenth_h2h.track.reference import ReferenceLine, lap_time, speed_profile
+
+X0 = 40.0  # the car starts mid-way along the stadium's 100 m straight (y = 0, heading +x)
+WALLS = np.array([[0.0, 1.1, 100.0, 1.1], [0.0, -1.1, 100.0, -1.1]])
+ZERO = list(DEFAULT_OFFSETS).index(0.0)
+FULL = len(DEFAULT_SPEED_SCALES) - 1
+
+
+@pytest.fixture(scope="module")
+def stadium() -> ReferenceLine:
+    """A 100 m straight and two r = 20 m half circles: profile speed 7.5 m/s everywhere."""
+    t = np.linspace(0, math.pi, 60, endpoint=False)
+    pts = np.concatenate([
+        np.stack([np.linspace(0, 100, 100, endpoint=False), np.zeros(100)], axis=1),
+        np.stack([100 + 20 * np.sin(t), 20 - 20 * np.cos(t)], axis=1),
+        np.stack([np.linspace(100, 0, 100, endpoint=False), np.full(100, 40.0)], axis=1),
+        np.stack([-20 * np.sin(t), 20 + 20 * np.cos(t)], axis=1),
+    ])
+    curve = ClosedCurve(pts)
+    v = speed_profile(curve.curvature, curve.ds)
+    return ReferenceLine("center", 0.5, curve, v, lap_time(v, curve.ds))
+
+
+def _obs(scan: np.ndarray, speed: float, pose=(X0, 0.0, 0.0)) -> dict:
+    return {"scan": np.asarray(scan, np.float32), "pose": np.array(pose, np.float32),
+            "speed": np.array([speed], np.float32)}
+
+
+def _box(x0: float, y: float, length: float = 0.58, half: float = 0.155) -> np.ndarray:
+    """The four sides of a car-sized box starting ``x0`` metres along the straight."""
+    a, b = (x0, y - half), (x0 + length, y + half)
+    return np.array([[a[0], a[1], b[0], a[1]], [b[0], a[1], b[0], b[1]],
+                     [b[0], b[1], a[0], b[1]], [a[0], b[1], a[0], a[1]]])
+
+
+def test_cost_known_values():
+    v = np.full(6, 7.5)
+    assert lattice_cost(v, np.full(6, 9.0)) == 0.0
+    # progress term only: mean(1 - v/7.5) over 3.75 m/s and 7.5 m/s halves
+    assert lattice_cost(np.r_[np.full(3, 3.75), np.full(3, 7.5)], np.full(6, 1.0)) == pytest.approx(0.25)
+    # clearance term: worst point at 0.25 m → 5·(1 - 0.25/0.5)² = 1.25 (the max, not the mean)
+    d = np.array([1.0, 0.4, 0.25, 0.3, 2.0, 0.5])
+    assert lattice_cost(v, d) == pytest.approx(1.25)
+    assert lattice_cost(np.full(6, 0.0), np.zeros(6)) == pytest.approx(1.0 + 5.0)
+
+
+def test_empty_straight_keeps_the_line_at_profile_speed(stadium):
+    agent = LatticePlanner(reference=stadium)
+    steer, speed = agent.act(_obs(synthetic_scan(WALLS, np.array([X0, 0.0, 0.0]), 1440), 7.5))
+    plan = agent.last_plan
+    assert plan["offset"][0] == 0.0 and plan["speed_scale"][0] == 1.0
+    assert abs(steer) < 1e-3 and speed == pytest.approx(7.5, abs=1e-6)
+    assert plan["clear_term"][0, ZERO].max() == 0.0  # walls are 1.1 m away from the line
+    assert plan["speed_term"][0, ZERO, FULL] == pytest.approx(0.0, abs=1e-9)
+    # scale 0.5: brake at 7 m/s² from 7.5 toward 3.75 → 6.8, 6.1, 5.4, 4.7, 4.0, 3.75
+    half = list(DEFAULT_SPEED_SCALES).index(0.5)
+    v = np.array([6.8, 6.1, 5.4, 4.7, 4.0, 3.75])
+    assert plan["speed_term"][0, ZERO, half] == pytest.approx(np.mean(1 - v / 7.5), abs=1e-9)
+
+
+def test_clearance_term_uses_the_nearest_return(stadium):
+    # one return straight ahead at 4.75 m; the full-speed centre candidate's last point is at
+    # 6 × 0.75 = 4.5 m ahead, 0.25 m from it → 5·(1 − 0.25/0.5)² = 1.25
+    scan = np.full(1440, 10.0)
+    scan[720] = 4.75
+    agent = LatticePlanner(reference=stadium)
+    agent.act(_obs(scan, 7.5))
+    assert agent.last_plan["clear_term"][0, ZERO, FULL] == pytest.approx(1.25, abs=1e-6)
+    assert agent.last_plan["speed_term"][0, ZERO, FULL] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_static_obstacle_ahead_is_passed(stadium):
+    pose = np.array([X0, 0.0, 0.0])
+    scan = synthetic_scan(np.vstack([WALLS, _box(X0 + 3.0, 0.0)]), pose, 1440)
+    agent = LatticePlanner(reference=stadium)
+    steer, _ = agent.act(_obs(scan, 7.0))
+    offset = agent.last_plan["offset"][0]
+    assert abs(offset) >= 0.45  # clear of the 0.31 m wide box by d_c
+    assert np.sign(steer) == np.sign(offset) and abs(steer) > 0.01
+    # an obstacle on the left of the line sends the car right
+    scan = synthetic_scan(np.vstack([WALLS, _box(X0 + 3.0, 0.3)]), pose, 1440)
+    agent.reset()
+    steer, _ = agent.act(_obs(scan, 7.0))
+    assert agent.last_plan["offset"][0] < 0 and steer < 0
+
+
+def test_infeasible_candidates_are_dropped(stadium):
+    # a 1 m lateral transition: any offset change at 7.5 m/s needs far more than a_lat
+    agent = LatticePlanner(reference=stadium, lateral_length=(1.0, 1.0))
+    pose = np.array([X0, 0.0, 0.0])
+    scan = synthetic_scan(np.vstack([WALLS, _box(X0 + 3.0, 0.0)]), pose, 1440)
+    agent.act(_obs(scan, 7.5))
+    plan = agent.last_plan
+    feasible = plan["feasible"][0]
+    assert feasible[ZERO].all() and not np.delete(feasible, ZERO, axis=0).any()
+    assert plan["offset"][0] == 0.0 and plan["speed_scale"][0] < 1.0  # brakes instead of swerving
+    # a narrow corridor rules out offsets whose edge (0.155 + 0.05 m) would leave it
+    narrow = LatticePlanner(reference=stadium, corridor=0.5)
+    narrow.act(_obs(synthetic_scan(WALLS, pose, 1440), 0.0))
+    wide = np.abs(narrow.offsets) + 0.205 > 0.5
+    assert not narrow.last_plan["feasible"][0][wide].any() and narrow.last_plan["feasible"][0][~wide].all()
+
+
+def test_deterministic_and_batched_equals_single(stadium):
+    poses = [np.array([X0 + 0.3 * i, 0.02 * i, 0.01 * i]) for i in range(5)]
+    seg = np.vstack([WALLS, _box(X0 + 4.0, 0.1)])
+    observations = [_obs(synthetic_scan(seg, p, 1440), 6.0, p) for p in poses]
+    runs = []
+    for _ in range(2):
+        agent = LatticePlanner(reference=stadium)
+        runs.append(np.array([agent.act(o) for o in observations]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    batched = LatticePlanner(reference=stadium)
+    for t, o in enumerate(observations):
+        out = batched.act_batch({k: np.stack([v] * 3) for k, v in o.items()})
+        np.testing.assert_array_equal(out, np.tile(runs[0][t], (3, 1)))
+
+
+def test_registered_and_checks_its_arguments(stadium):
+    assert isinstance(make_agent("lattice", reference=stadium, track=None), LatticePlanner)
+    with pytest.raises(AgentError, match="needs a track"):
+        LatticePlanner()
+    with pytest.raises(AgentError, match="speed_scales"):
+        LatticePlanner(reference=stadium, speed_scales=(0.0, 1.0))
+    with pytest.raises(AgentError, match="lateral_length"):
+        LatticePlanner(reference=stadium, lateral_length=(3.0, 2.0))
+
+
+def test_laps_a_procedural_track_alone():
+    from f1tenth_h2h.evaluation import timed_trial
+    from f1tenth_h2h.sim.simulator import SimConfig
+
+    result = timed_trial("lattice", "procedural:3", max_time=40.0, sim_config=SimConfig(beam_stride=8))
+    assert result["completed"] and not result["crashed"]
+    assert result["mean_speed"] > 6.0
