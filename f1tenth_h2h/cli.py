@@ -9,11 +9,12 @@ from f1tenth_h2h.errors import F1TenthH2HError
 
 
 def _tracks_list(args: argparse.Namespace) -> int:
-    from f1tenth_h2h.track.lookup import list_tracks
+    from f1tenth_h2h.track.lookup import list_tracks, locate_track
 
     for name in list_tracks():
-        print(name)
-    print("procedural:<seed>   (generated offline from any integer seed)")
+        where = locate_track(name)
+        print(f"{name:<20} {where if where else '(downloadable: f1tenth-h2h tracks download)'}")
+    print(f"{'procedural:<seed>':<20} (generated offline from any integer seed)")
     return 0
 
 

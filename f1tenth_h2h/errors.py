@@ -32,3 +32,7 @@ class ScenarioError(F1TenthH2HError):
 
 class AgentError(F1TenthH2HError):
     """An agent could not be loaded, or it returned an invalid action."""
+
+
+class DatasetError(F1TenthH2HError):
+    """A demonstration dataset is missing, malformed, or was made with another config."""

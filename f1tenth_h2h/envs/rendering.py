@@ -135,9 +135,15 @@ def save_animation(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20
     os.close(fd)
     try:
         if path.suffix.lower() == ".mp4":
-            import imageio.v2 as imageio
+            try:
+                import imageio.v2 as imageio
 
-            imageio.mimsave(tmp, list(frames), fps=fps)
+                imageio.mimsave(tmp, list(frames), fps=fps)
+            except Exception as err:  # no imageio, or no ffmpeg backend for it
+                raise RuntimeError(
+                    f"writing {path.name} needs imageio with an ffmpeg backend "
+                    f"(pip install imageio imageio-ffmpeg); save as .gif instead ({err})"
+                ) from err
         else:
             from PIL import Image
 

@@ -273,6 +273,11 @@ def list_tracks(directory: str | os.PathLike | None = None) -> list[str]:
     return sorted(names.values(), key=str.lower)
 
 
+def locate_track(name: str, directory: str | os.PathLike | None = None) -> Path | None:
+    """The folder ``load_track(name)`` would read without downloading, or ``None``."""
+    return _locate(name, directory)[0]
+
+
 # --- download ---------------------------------------------------------------------------
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()

@@ -52,7 +52,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from f1tenth_h2h.errors import F1TenthH2HError
+from f1tenth_h2h.errors import DatasetError
 
 FORMAT_NAME = "f1tenth_h2h.demonstrations"
 FORMAT_VERSION = 1
@@ -65,10 +65,6 @@ STEP_DTYPES = {"scan": np.float16, "speed": np.float32, "action": np.float32, "p
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
-
-
-class DatasetError(F1TenthH2HError):
-    """A demonstration dataset is missing, malformed, or was made with another config."""
 
 
 def shard_name(i: int) -> str:
