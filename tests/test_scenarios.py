@@ -370,3 +370,24 @@ def test_recipe_makes_sets_for_any_track(tmp_path, monkeypatch):
     monkeypatch.setenv(ENV_VAR, str(tmp_path))
     assert len(load_scenario_set("my_track_grid_v2")) == 720 and len(load_scenario_set("my_track_ftg_v2")) == 240
     assert load_scenario_set("procedural_grid_v2").track_lengths == {"procedural:4": 80.0}
+
+
+def test_procedural_set_matches_the_generator():
+    """The shipped procedural set was laid out on the laps the generator makes today."""
+    from f1tenth_h2h.track.procedural import generate_procedural_track
+
+    sset = load_scenario_set("procedural_grid_v1")
+    lengths = {name: generate_procedural_track(int(name.split(":")[1])).length for name in sset.track_lengths}
+    sset.check_track_lengths(lengths, rtol=1e-9)
+
+
+def test_env_rejects_a_set_made_for_another_lap():
+    import f1tenth_h2h
+    from f1tenth_h2h.envs import H2HParallelEnv
+
+    sset = load_scenario_set("procedural_grid_v1").filter(track="procedural:0")
+    track = f1tenth_h2h.load_track("procedural:0")
+    H2HParallelEnv(track, sset)  # consistent: fine
+    sset.track_lengths["procedural:0"] += 1.0
+    with pytest.raises(ScenarioError, match="regenerate the set"):
+        H2HParallelEnv(track, sset)

@@ -28,6 +28,8 @@ class ScenarioSource:
         if scenarios is None:
             self.scenarios = None
         else:
+            if hasattr(scenarios, "check_track_lengths"):  # a ScenarioSet: laid out on this lap?
+                scenarios.check_track_lengths({track.name: track.length})
             if hasattr(scenarios, "s0"):
                 scenarios = [scenarios]
             self.scenarios = list(scenarios)
