@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,9 @@ ENV_VAR = "F1TENTH_H2H_SCENARIO_SETS"
 
 REPO_SETS_DIR = Path(__file__).resolve().parents[2] / "scenario_sets"
 """The repository's ``scenario_sets/`` (beside the package folder)."""
+
+INSTALLED_SETS_DIR = Path(sys.prefix) / "share" / "f1tenth_h2h" / "scenario_sets"
+"""Where a wheel install puts the same files (pyproject's ``data-files``)."""
 
 
 @dataclass(frozen=True)
@@ -212,9 +216,10 @@ def _umask() -> int:
 
 
 def search_dirs() -> list[Path]:
-    """Folders searched for a bare set name: `ENV_VAR` entries first, then the repo's ``scenario_sets/``."""
+    """Folders searched for a bare set name: `ENV_VAR` entries, the repo's ``scenario_sets/``,
+    then the copy a wheel install made under ``sys.prefix``."""
     dirs = [Path(p) for p in os.environ.get(ENV_VAR, "").split(os.pathsep) if p]
-    return [*dirs, REPO_SETS_DIR]
+    return [*dirs, REPO_SETS_DIR, INSTALLED_SETS_DIR]
 
 
 def list_scenario_sets() -> list[str]:
