@@ -235,3 +235,18 @@ def test_vecenv_autoreset_each_world_on_its_own_step(track):
             done_at.setdefault(int(k), t)
             assert infos[k]["TimeLimit.truncated"] and infos[k]["terminal_observation"].shape == (181,)
     assert done_at == {0: 10, 1: 20, 2: 30}
+
+
+def test_sb3_ppo_and_recurrent_ppo_train_on_the_vecenv(track):
+    """SB3 drives the batched VecEnv directly: no subprocesses, no DummyVecEnv."""
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3 import PPO
+
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    venv = H2HVecEnv(track, n_envs=4, scenarios=[scenario(duration=0.5, seed=i) for i in range(4)], seed=0)
+    PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [16]}).learn(128)
+    model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=16, batch_size=32, n_epochs=1,
+                         policy_kwargs={"net_arch": [16], "lstm_hidden_size": 16})
+    model.learn(128)
+    assert model.num_timesteps >= 128
