@@ -247,7 +247,7 @@ def test_follow_the_gap_steers_toward_the_gap(scene):
     if sign == 0:
         assert steers == [0.0, 0.0]
     else:
-        assert all(s * sign > 0.05 for s in steers), steers
+        assert all(s * sign > 0.02 for s in steers), steers
     assert abs(steers[0] - steers[1]) < 0.1  # 180- and 1440-beam scans drive alike
 
 

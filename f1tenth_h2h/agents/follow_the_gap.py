@@ -12,9 +12,17 @@ speed. Here each step:
    disparity extension;
 3. the gap is the longest run of headings whose free length is within ``depth_tol``
    of the best one; the car aims at its middle;
-4. steering is ``steer_gain`` × the aim angle; speed is limited by the lateral
-   acceleration ``a_lat`` at that steering's curvature and by braking at ``a_brake``
-   within the free length ahead.
+4. steering is pure pursuit of the point ``lookahead + lookahead_time·v`` ahead along
+   the aim (the gain falls with speed, which stops the weave a fixed steering gain
+   gives at speed); speed is limited by the lateral acceleration ``a_lat`` at that
+   curvature and by braking at ``a_brake`` within the free length ahead (straight on
+   and along the aim), and never asks for more than ``brake_step`` below the current
+   speed: in this model hard braking unloads the rear tyres and yaws the car
+   (slip angles of 0.6 rad at 10 → 5 m/s), so the decision to brake comes earlier
+   and gentler instead.
+
+Uses the scan and the own speed only (no map): with the defaults it laps the four
+paper tracks at 7.3–8.2 m/s mean from standing starts (benchmarks/ftg_laps.py).
 
 Candidates lie on a fixed angular grid and beam angles come from the beam count and
 layout, so 1440- and 180-beam scans drive alike.
@@ -33,12 +41,13 @@ from f1tenth_h2h.errors import AgentError
 
 
 @njit(cache=True)
-def _plan(scan, ang, group, cos_c, sin_c, p):
+def _plan(scan, speed, ang, group, cos_c, sin_c, p):
     """Aim angle (rad), steering (rad) and unscaled speed (m/s) for one scan.
 
     Only the nearest hit of each ``group`` of neighbouring beams is used (speed on
     dense scans). ``p`` = [max_range, half_width, depth_tol, steer_gain, steer_limit,
-    wheelbase, a_lat, a_brake, stop_margin, min_speed, max_speed, aim_step].
+    wheelbase, a_lat, a_brake, stop_margin, min_speed, max_speed, aim_step,
+    lookahead, lookahead_time, brake_step]; ``speed`` is the car's own, m/s.
     """
     max_range, hw, step = p[0], p[1], p[11]
     nc = cos_c.shape[0]
@@ -79,20 +88,24 @@ def _plan(scan, ang, group, cos_c, sin_c, p):
     aim = (mid - (nc - 1) // 2) * p[11]
     if run_len % 2 == 0:
         aim += 0.5 * p[11]
-    steer = min(max(p[3] * aim, -p[4]), p[4])  # 4. steering and speed
-    ahead = 0.5 * (free[mid] + free[run_lo + run_len // 2])
+    # 4. pure pursuit toward the point at the lookahead distance along the aim: the
+    # lookahead grows with speed, so the steering gain falls with it (no weave at speed)
+    ld = min(max(p[12] + p[13] * speed, p[12]), max(free[mid], p[12]))
+    kappa_cmd = p[3] * 2.0 * math.sin(aim) / ld
+    steer = min(max(math.atan(p[5] * kappa_cmd), -p[4]), p[4])
     kappa = math.tan(abs(steer)) / p[5]
     v = p[10]
     if kappa > 1e-9:
         v = min(v, math.sqrt(p[6] / kappa))
+    ahead = min(free[half], 0.5 * (free[mid] + free[run_lo + run_len // 2]))
     v = min(v, math.sqrt(2.0 * p[7] * max(ahead - p[8], 0.0)))
     return aim, steer, max(v, p[9])
 
 
 @njit(cache=True)
-def _plan_batch(scans, ang, group, cos_c, sin_c, p, out):
+def _plan_batch(scans, speeds, ang, group, cos_c, sin_c, p, out):
     for b in range(scans.shape[0]):
-        _, out[b, 0], out[b, 1] = _plan(scans[b], ang, group, cos_c, sin_c, p)
+        _, out[b, 0], out[b, 1] = _plan(scans[b], speeds[b], ang, group, cos_c, sin_c, p)
 
 
 class FollowTheGap:
@@ -109,12 +122,17 @@ class FollowTheGap:
         max_range: ranges are clipped here, m.
         half_width: half width of the corridor that must be free (car 0.155 m + margin), m.
         depth_tol: headings whose free length is within this of the best form the gap, m.
-        steer_gain: steering per radian of aim angle.
+        steer_gain: multiplies the pure-pursuit curvature.
+        lookahead, lookahead_time: the pursued point lies ``lookahead + lookahead_time·v``
+            metres along the aim (at most the free length there), m and s.
+        brake_step: the speed command stays within this of the current speed when
+            slowing down, m/s (the gym controller turns it into ≈ 19·brake_step m/s²).
         wheelbase: m, for the curvature of a steering angle.
         a_lat: lateral acceleration allowed in turns, m/s².
         a_brake: braking deceleration assumed for the free length ahead, m/s².
         stop_margin: length kept free when braking, m.
-        min_speed, max_speed: planned speed range before scaling, m/s.
+        min_speed, max_speed: planned speed range before scaling, m/s (``max_speed`` is set for the paper's
+            opponent grid: 0.9 × 10 exceeds its 7.5 m/s cap).
         max_points: denser scans keep only the nearest hit of each group of
             neighbouring beams (1440 → 360: groups of 4, 0.25° → 1°).
     """
@@ -135,12 +153,15 @@ class FollowTheGap:
         half_width: float = 0.25,
         depth_tol: float = 0.5,
         steer_gain: float = 1.0,
+        lookahead: float = 0.8,
+        lookahead_time: float = 0.4,
+        brake_step: float = 0.35,
         wheelbase: float = 0.33,
-        a_lat: float = 6.0,
-        a_brake: float = 8.0,
+        a_lat: float = 8.0,
+        a_brake: float = 6.5,
         stop_margin: float = 0.5,
         min_speed: float = 1.5,
-        max_speed: float = 6.0,
+        max_speed: float = 10.0,
         max_points: int = 360,
     ) -> None:
         self._full_beams = None  # a scan with fewer beams is a beam view of this many
@@ -150,7 +171,9 @@ class FollowTheGap:
             self._full_beams = getattr(lidar, "n_beams", None)
         if layout not in ("circle", "gym"):
             raise AgentError(f"FollowTheGap layout must be 'circle' or 'gym', got {layout!r}")
-        positive = dict(max_range=max_range, half_width=half_width, wheelbase=wheelbase, a_lat=a_lat,
+        if not (math.isfinite(lookahead_time) and lookahead_time >= 0 and math.isfinite(brake_step) and brake_step > 0):
+            raise AgentError(f"FollowTheGap needs lookahead_time >= 0 and brake_step > 0, got {lookahead_time!r}, {brake_step!r}")
+        positive = dict(max_range=max_range, half_width=half_width, wheelbase=wheelbase, a_lat=a_lat, lookahead=lookahead,
                         a_brake=a_brake, view=view, aim_step=aim_step, fov=fov, max_speed=max_speed)
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
@@ -168,7 +191,8 @@ class FollowTheGap:
         self.candidates = np.arange(-half, half + 1) * float(aim_step)
         self._cos_c, self._sin_c = np.cos(self.candidates), np.sin(self.candidates)
         self._params = np.array([max_range, half_width, depth_tol, steer_gain, STEER_LIMIT, wheelbase,
-                                 a_lat, a_brake, stop_margin, min_speed, max_speed, aim_step], dtype=np.float64)
+                                 a_lat, a_brake, stop_margin, min_speed, max_speed, aim_step,
+                                 lookahead, lookahead_time, brake_step], dtype=np.float64)
         self._angles: dict[int, np.ndarray] = {}
 
     def reset(self, seed: int | None = None) -> None:
@@ -185,12 +209,17 @@ class FollowTheGap:
         """Beams pooled into one hit point so that at most ``max_points`` are used."""
         return max(1, -(-n_beams // self.max_points))
 
-    def _plan(self, scans: np.ndarray) -> np.ndarray:
+    def _plan(self, scans: np.ndarray, speeds: Any) -> np.ndarray:
         scans = np.ascontiguousarray(scans, dtype=np.float64)
         out = np.empty((scans.shape[0], 2))
-        _plan_batch(scans, self._beam_angles(scans.shape[1]), self._group(scans.shape[1]),
+        speeds = np.zeros(len(scans)) if speeds is None else np.asarray(speeds, dtype=np.float64).reshape(-1)
+        if speeds.shape != (len(scans),):
+            raise AgentError(f"FollowTheGap needs one speed per scan, got {speeds.shape} for {len(scans)} scans")
+        _plan_batch(scans, np.ascontiguousarray(speeds), self._beam_angles(scans.shape[1]), self._group(scans.shape[1]),
                     self._cos_c, self._sin_c, self._params, out)
-        out[:, 1] = np.clip(np.minimum(self.speed_scale * out[:, 1], self.speed_cap), SPEED_MIN, SPEED_MAX)
+        v = np.minimum(self.speed_scale * out[:, 1], self.speed_cap)
+        v = np.maximum(v, speeds - self._params[14])  # after scaling: no hard braking at any speed_scale
+        out[:, 1] = np.clip(v, SPEED_MIN, SPEED_MAX)
         return out
 
     def act_batch(self, obs: dict) -> np.ndarray:
@@ -198,17 +227,18 @@ class FollowTheGap:
         scans = np.asarray(obs["scan"])
         if scans.ndim != 2:
             raise AgentError(f"FollowTheGap.act_batch expects scans of shape (K, B), got {scans.shape}")
-        return self._plan(scans)
+        return self._plan(scans, obs.get("speed"))
 
     def act(self, obs: dict) -> np.ndarray:
         """``(steer, speed)`` from ``obs["scan"] (B,)``."""
         scan = np.asarray(obs["scan"])
         if scan.ndim != 1:
             raise AgentError(f"FollowTheGap.act expects a scan of shape (B,), got {scan.shape}")
-        return self._plan(scan[None])[0]
+        speed = obs.get("speed")
+        return self._plan(scan[None], None if speed is None else np.reshape(speed, (1,)))[0]
 
-    def aim(self, scan: np.ndarray) -> float:
+    def aim(self, scan: np.ndarray, speed: float = 0.0) -> float:
         """The heading (rad, body frame) chosen for one scan, for tests and plots."""
         scan = np.ascontiguousarray(scan, dtype=np.float64)
         ang, group = self._beam_angles(len(scan)), self._group(len(scan))
-        return float(_plan(scan, ang, group, self._cos_c, self._sin_c, self._params)[0])
+        return float(_plan(scan, float(speed), ang, group, self._cos_c, self._sin_c, self._params)[0])

@@ -21,7 +21,17 @@ range is below ``range_max``; walls count, as they do in the scan), speed scales
 * Lateral motion is a quintic ``d(Δs)`` in *arc length* to ``(offset, 0, 0)`` over
   ``L = clip(T_lat·v, L_min, L_max)`` metres (Frenet-optimal-trajectory style, the
   "low speed" form): unlike ``d(t)`` its geometry stays finite at a standing start,
-  so the curvature check means something at every speed. It starts from the
+  so the curvature check means something at every speed. ``T_lat = 1.5`` s,
+  ``L ∈ [3, 10]`` m (was 1.0 s, [2, 8] m): a quintic over time ``T`` peaks at
+  ``5.77·Δd/T²`` lateral acceleration and ``1.875·Δd/L`` heading, so a 0.6 m move
+  asked ~3.5 m/s² and up to 0.56 rad of heading at a start. Pure Pursuit could not
+  unwind that heading once the car had sped up and overshot the offset by 0.2–0.4 m
+  into the wall (most of our wall hits: a swerve just after the start or a late
+  re-plan at 6–7 m/s). With 1.5 s / 3 m: ~1.5 m/s² and ≤ 0.38 rad. Measured on
+  Austin ``subset(144, seed=1|2)``: wall hits 10 → 6 and 8 → 7, car hits 15 → 14
+  and 17 → 13, overtakes 118 → 122 and 119 → 122; timed laps unchanged (±0.4 s).
+  A larger edge margin, offsets limited to ±0.6 m, or a longer lookahead did not
+  help on both subsets (the longer lookahead doubled the wall hits). It starts from the
   previous plan's ``(d, d', d'')`` at the car's ``s`` (Werling-style continuity);
   from the measured ``d`` with zero slope after a reset or when the car is > 0.8 m
   off its plan. Starting from the measured state instead makes Pure Pursuit chase
@@ -412,8 +422,8 @@ class LatticePlanner:
         lidar: Any = None,
         offsets: tuple[float, ...] = DEFAULT_OFFSETS,
         speed_scales: tuple[float, ...] = DEFAULT_SPEED_SCALES,
-        lateral_time: float = 1.0,
-        lateral_length: tuple[float, float] = (2.0, 8.0),
+        lateral_time: float = 1.5,
+        lateral_length: tuple[float, float] = (3.0, 10.0),
         a_lat: float | None = None,
         accel: float | None = None,
         brake: float | None = None,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -39,6 +40,10 @@ _S_TOL = 1e-9
 """Tolerance on the segment parameter of an edge beam (shared vertices hit both sides)."""
 _COLLINEAR = 1e-10
 """A segment whose line passes within this many metres of the sensor is collinear."""
+_EDGE = 4e-9
+"""Beams this close (pseudo-angle) to a padded end of an interval are checked exactly."""
+_MAX_LUT = 1 << 16
+"""Largest beam lookup table (entries); sparser tables still work, a little slower."""
 _MIN_SPACING = 1e-7
 """Smallest allowed gap between two beams (rad): edge checks assume it is ≫ `_PAD`."""
 
@@ -104,14 +109,16 @@ class BeamLayout(NamedTuple):
     """What the sweep needs to map an angle to the beams it covers, for any sorted beam set.
 
     Angles are measured from the first beam ``theta0``; ``q`` is the pseudo-angle in
-    ``[0, 4]`` of each beam's offset, ``lut[k]`` the first beam with ``q ≥ k / lut_scale``.
+    ``[0, 4]`` of each beam's offset (then a sentinel 8, so scans need no bounds test),
+    ``lut[k]`` the first beam with ``q ≥ k / lut_scale``. The table is fine enough that
+    a bin holds at most one beam (up to `_MAX_LUT` entries), so one step corrects a lookup.
     """
 
     angles: np.ndarray  # (B,) body-frame angles
     theta0: float
     dx: np.ndarray  # (B,) cos(angle - theta0)
     dy: np.ndarray  # (B,) sin(angle - theta0)
-    q: np.ndarray  # (B,) pseudo-angle of the offset, non-decreasing in [0, 4]
+    q: np.ndarray  # (B + 1,) pseudo-angle of the offset, non-decreasing in [0, 4], then 8
     lut: np.ndarray  # (K + 1,) int64
     lut_scale: float  # K / 4
 
@@ -131,9 +138,11 @@ def make_beam_layout(angles: np.ndarray) -> BeamLayout:
     q[0] = 0.0
     q[off >= 2.0 * math.pi - 1e-12] = 4.0  # a last beam at +2π (gym, fov = 2π) sorts last
     q = np.maximum.accumulate(q)
-    k = 4 * a.size
+    gaps = np.diff(q)
+    gaps = gaps[gaps > 0.0]
+    k = 4 * a.size if gaps.size == 0 else int(min(max(4 * a.size, math.ceil(4.0 / gaps.min())), _MAX_LUT))
     lut = np.searchsorted(q, np.arange(k + 1) * (4.0 / k), side="left").astype(np.int64)
-    return BeamLayout(a, float(a[0]), dx, dy, q, lut, k / 4.0)
+    return BeamLayout(a, float(a[0]), dx, dy, np.append(q, 8.0), lut, k / 4.0)
 
 
 _LAYOUT_CACHE: "OrderedDict[bytes, BeamLayout]" = OrderedDict()
@@ -194,7 +203,40 @@ def scan_worlds(
 
 def _scan_kernel(poses, corners, grid, layout, range_max, out):
     # numba's parallel loops take arrays and scalars only: pass the tuples' fields flat
-    _scan_parallel(poses, corners, grid.segments, grid.one_sided, *grid.sensor, *layout, range_max, out)
+    if range_max <= grid.sensor.reach:
+        cell_seg, cell_sided = _cell_ordered(grid)
+        _scan_cells(poses, corners, cell_seg, cell_sided, *grid.sensor, *layout, range_max, out)
+    else:
+        _scan_parallel(poses, corners, grid.segments, grid.one_sided, *grid.sensor, *layout, range_max, out)
+
+
+_CELL_ORDERED: "OrderedDict[int, tuple]" = OrderedDict()
+
+
+def _cell_ordered(grid: SegmentGrid) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor table's segments copied into its item order (cached per table), so a
+    scan streams its cell's walls from one contiguous block instead of gathering them."""
+    items = grid.sensor.items
+    hit = _CELL_ORDERED.get(id(items))
+    if hit is not None and hit[0]() is items and hit[1] is grid.segments:
+        return hit[2], hit[3]
+    packed = (np.ascontiguousarray(grid.segments[items]), np.ascontiguousarray(grid.one_sided[items]))
+    _CELL_ORDERED[id(items)] = (weakref.ref(items), grid.segments) + packed
+    if len(_CELL_ORDERED) > 8:
+        _CELL_ORDERED.popitem(last=False)
+    return packed
+
+
+@nb.njit(cache=True, parallel=True)
+def _scan_cells(poses, corners, cell_seg, cell_sided, x0, y0, cell, nx, ny, reach, start, items,
+                angles, theta0, dx, dy, q, lut, lut_scale, range_max, out):
+    table = CellTable(x0, y0, cell, nx, ny, reach, start, items)
+    for w in nb.prange(2 * poses.shape[0]):
+        i, k = w // 2, w % 2
+        px, py = poses[i, k, 0], poses[i, k, 1]
+        lo, hi = cell_range(table, px, py)
+        _scan_core(px, py, poses[i, k, 2] + theta0, corners[i, 1 - k], cell_seg, cell_sided, None, lo, hi,
+                   q, lut, lut_scale, dx, dy, range_max, out[i, k])
 
 
 @nb.njit(cache=True, parallel=True)
@@ -226,41 +268,44 @@ def scan_one(px, py, yaw, other, grid, layout, range_max, o):
 
 # One flat function on purpose: numba passes each array as ~7 arguments, so helper calls
 # in this loop cost more than the work, and numba-level inlining adds reference counting.
+# Order of the per-segment work, cheapest reject first: back face (one cross product,
+# rotation-free), range, then the pseudo-angles. A beam inside the interval costs one
+# division; only a beam within `_EDGE` of a true end of the interval also checks the
+# segment parameter u (rare), so padding never creates hits.
 @nb.njit(cache=True)
 def _scan_core(px, py, ang, other, seg, one_sided, items, start, end, q, lut, lut_scale, bdx, bdy, range_max, o):
-    n_beams = q.shape[0]
+    n_beams = bdx.shape[0]
     for i in range(n_beams):
         o[i] = range_max
     c, s = math.cos(ang), math.sin(ang)
     r2 = range_max * range_max
     n_walls = end - start
     for k in range(n_walls + 4):  # the walls listed for this cell, then the other car's edges
-        back_culled = False
         if k < n_walls:
-            j = items[start + k]
-            gx0, gy0, gx1, gy1 = seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3]
-            back_culled = one_sided[j]
+            j = start + k if items is None else items[start + k]
+            tx0, ty0, tx1, ty1 = seg[j, 0] - px, seg[j, 1] - py, seg[j, 2] - px, seg[j, 3] - py
+            cross = tx0 * ty1 - ty0 * tx1  # = a × e (rotation-free): range along d is cross / (d × e)
+            if cross > 0.0 and one_sided[j]:  # sensor on the occupied side: a back face
+                continue
         else:
             e = k - n_walls
             f = (e + 1) % 4
-            gx0, gy0, gx1, gy1 = other[e, 0], other[e, 1], other[f, 0], other[f, 1]
-        # segment a + u·e in the sensor frame rotated to the first beam (beam offsets = angles)
-        tx, ty = gx0 - px, gy0 - py
-        ax, ay = c * tx + s * ty, c * ty - s * tx
-        tx, ty = gx1 - px, gy1 - py
-        bx, by = c * tx + s * ty, c * ty - s * tx
-        cross = ax * by - ay * bx  # = a × e: range along a beam d is cross / (d × e)
-        if back_culled and cross > 0.0:  # sensor on the occupied side: a back face
-            continue
-        ex, ey = bx - ax, by - ay
-        da, db = ax * ax + ay * ay, bx * bx + by * by
+            tx0, ty0, tx1, ty1 = other[e, 0] - px, other[e, 1] - py, other[f, 0] - px, other[f, 1] - py
+            cross = tx0 * ty1 - ty0 * tx1
+        da, db = tx0 * tx0 + ty0 * ty0, tx1 * tx1 + ty1 * ty1
+        wx, wy = tx1 - tx0, ty1 - ty0
+        ee = wx * wx + wy * wy
         if not (da <= r2 or db <= r2):  # both ends out of range (or NaN): is any point in range?
-            u = min(max(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
-            qx, qy = ax + u * ex, ay + u * ey
+            u = min(max(-(tx0 * wx + ty0 * wy) / ee, 0.0), 1.0)
+            qx, qy = tx0 + u * wx, ty0 + u * wy
             if not (qx * qx + qy * qy <= r2):
                 continue
-        collinear = cross * cross <= _COLLINEAR * _COLLINEAR * (ex * ex + ey * ey)
+        # segment a + u·e in the sensor frame rotated to the first beam (beam offsets = angles)
+        ax, ay = c * tx0 + s * ty0, c * ty0 - s * tx0
+        bx, by = c * tx1 + s * ty1, c * ty1 - s * tx1
+        ex, ey = bx - ax, by - ay
         r_point = 0.0
+        collinear = cross * cross <= _COLLINEAR * _COLLINEAR * ee
         if collinear:  # seen as its nearer end point; skipped if the sensor lies on it
             if ax * bx + ay * by <= 0.0:
                 continue
@@ -269,10 +314,9 @@ def _scan_core(px, py, ang, other, seg, one_sided, items, start, end, q, lut, lu
             else:
                 lo, r_point = _pseudo_angle(bx, by), math.sqrt(db)
             hi = lo
-        elif cross > 0.0:  # counter-clockwise from a to b
-            lo, hi = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
         else:
-            lo, hi = _pseudo_angle(bx, by), _pseudo_angle(ax, ay)
+            qa, qb = _pseudo_angle(ax, ay), _pseudo_angle(bx, by)
+            lo, hi = (qa, qb) if cross > 0.0 else (qb, qa)  # counter-clockwise from lo to hi
         if hi < lo:
             hi += 4.0
         lo -= _PAD
@@ -287,11 +331,13 @@ def _scan_core(px, py, ang, other, seg, one_sided, items, start, end, q, lut, lu
                 vlo, vhi = 0.0, hi - 4.0
             else:
                 break
-            i0 = lut[int(vlo * lut_scale)]  # first beam with q >= vlo
-            while i0 < n_beams and q[i0] < vlo:
+            i0 = lut[int(vlo * lut_scale)]  # first beam with q >= vlo (q[n_beams] = 8 stops it)
+            i0 += q[i0] < vlo
+            while q[i0] < vlo:  # only where a lookup bin holds several beams
                 i0 += 1
             i1 = lut[int(vhi * lut_scale)]  # first beam with q > vhi
-            while i1 < n_beams and q[i1] <= vhi:
+            i1 += q[i1] <= vhi
+            while q[i1] <= vhi:
                 i1 += 1
             if collinear:
                 for i in range(i0, i1):
@@ -300,29 +346,28 @@ def _scan_core(px, py, ang, other, seg, one_sided, items, start, end, q, lut, lu
                 continue
             if i1 <= i0:
                 continue
-            for i in (i0, i1 - 1):  # the padded edge beams: do they meet the segment?
+            elo, ehi = vlo + _EDGE, vhi - _EDGE
+            for m in range(1 if i1 - i0 == 1 else 2):  # the first and last beams
+                i = i0 if m == 0 else i1 - 1
                 dx, dy = bdx[i], bdy[i]
                 den = dx * ey - dy * ex
-                if den == 0.0:
-                    continue
-                u = (ax * dy - ay * dx) / den
-                t = cross / den
-                if -_S_TOL <= u <= 1.0 + _S_TOL and 0.0 <= t < o[i]:
-                    o[i] = t
-            for i in range(i0 + 1, i1 - 1):  # strictly inside the interval: t > 0, u in (0, 1)
+                if elo <= q[i] <= ehi:  # safely inside: t > 0, u in (0, 1)
+                    o[i] = min(o[i], cross / den)
+                elif den != 0.0:  # within _EDGE of an end: does it meet the segment?
+                    u = (ax * dy - ay * dx) / den
+                    t = cross / den
+                    if -_S_TOL <= u <= 1.0 + _S_TOL and 0.0 <= t < o[i]:
+                        o[i] = t
+            for i in range(i0 + 1, i1 - 1):  # strictly inside the interval
                 o[i] = min(o[i], cross / (bdx[i] * ey - bdy[i] * ex))
 
 
 @nb.njit(cache=True, inline="always")
 def _pseudo_angle(x, y):
-    """Monotone stand-in for atan2(y, x) mod 2π, in [0, 4) (quadrant + diamond fraction)."""
-    if y >= 0.0:
-        if x >= 0.0:
-            return y / (x + y)
-        return 1.0 - x / (y - x)
-    if x < 0.0:
-        return 2.0 - y / (-x - y)
-    return 3.0 + x / (x - y)
+    """Monotone stand-in for atan2(y, x) mod 2π, in [0, 4]: the diamond angle
+    ``y / (|x| + |y|)`` per half plane, written so numba emits selects, not branches."""
+    r = y / (abs(x) + abs(y))
+    return 2.0 - r if x < 0.0 else (r + 4.0 if r < 0.0 else r)
 
 
 def scan_reference(
