@@ -190,6 +190,35 @@ def test_sweep_equals_brute_force_on_random_scenes(layout, stride):
                 np.testing.assert_allclose(out[w, k], ref, atol=TOL, rtol=0)
 
 
+def test_lookup_table_bins_hold_at_most_one_beam():
+    for cfg in (LidarConfig(), LidarConfig(n_beams=1081, fov=4.7, layout="gym")):
+        for stride in (1, 8):
+            layout = make_beam_layout(cfg.angles()[:: stride if cfg.n_beams % stride == 0 else 1])
+            assert np.diff(layout.lut).max() <= 1
+            assert layout.q.shape == (len(layout.angles) + 1,) and layout.q[-1] == 8.0
+
+
+def test_dense_beam_clusters_beyond_the_lookup_table_match_brute_force():
+    # beams 2e-7 rad apart: the table is capped, so lookups step over many beams per bin
+    cluster = 0.3 + 2e-7 * np.arange(2000)
+    angles = np.concatenate([np.linspace(-3.0, -2.0, 50), cluster, np.linspace(1.0, 3.1, 50)])
+    assert np.diff(make_beam_layout(angles).lut).max() > 1
+    rng = np.random.default_rng(3)
+    # walls whose ends fall inside the cluster, seen from the origin
+    a = rng.uniform(cluster[0], cluster[-1], (40, 2))
+    r = rng.uniform(1.0, 7.0, (40, 2))
+    walls = np.column_stack([r[:, 0] * np.cos(a[:, 0]), r[:, 0] * np.sin(a[:, 0]),
+                             r[:, 1] * np.cos(a[:, 1]), r[:, 1] * np.sin(a[:, 1])])
+    grid = SegmentGrid.build(walls, reach=8.0)
+    for k in range(0, 40, 4):
+        ego = (0.0, 0.0, 0.0)
+        sub = walls[k:k + 4]
+        scan, _, _ = _scan(sub, ego, angles=angles, range_max=8.0)
+        np.testing.assert_allclose(scan, scan_reference(ego, sub, angles, 8.0), atol=TOL, rtol=0)
+    scan, _, _ = _scan(None, (0.0, 0.0, 0.0), angles=angles, range_max=8.0, grid=grid)
+    np.testing.assert_allclose(scan, scan_reference((0.0, 0.0, 0.0), walls, angles, 8.0), atol=TOL, rtol=0)
+
+
 def test_scans_are_deterministic_and_thread_count_free():
     import numba
 

@@ -14,6 +14,8 @@ exactly through a vertex shared by two segments is never lost to rounding; the p
 edge beams are then checked against the segment's end points (tolerance `_S_TOL`), so
 padding never creates hits. Intervals crossing the seam of the beam set wrap into two
 ranges. A segment collinear with the sensor is seen as its nearer end point.
+`scan_worlds` reads each cell's walls from a copy laid out in the cell order (contiguous),
+and rejects back faces and out-of-range walls before any pseudo-angle is computed.
 
 Noise and dropout are *not* applied here: the simulator draws them from its per-world
 generators (`Simulator._add_scan_noise`).
@@ -210,20 +212,21 @@ def _scan_kernel(poses, corners, grid, layout, range_max, out):
         _scan_parallel(poses, corners, grid.segments, grid.one_sided, *grid.sensor, *layout, range_max, out)
 
 
-_CELL_ORDERED: "OrderedDict[int, tuple]" = OrderedDict()
+_CELL_ORDERED: dict[int, tuple] = {}
 
 
 def _cell_ordered(grid: SegmentGrid) -> tuple[np.ndarray, np.ndarray]:
-    """The sensor table's segments copied into its item order (cached per table), so a
-    scan streams its cell's walls from one contiguous block instead of gathering them."""
+    """The sensor table's segments (and one-sidedness) copied into its item order, so a
+    scan streams its cell's walls from one contiguous block instead of gathering them.
+    Cached per table (~32 bytes per item), dropped when the table's items are freed."""
     items = grid.sensor.items
     hit = _CELL_ORDERED.get(id(items))
-    if hit is not None and hit[0]() is items and hit[1] is grid.segments:
-        return hit[2], hit[3]
+    if hit is not None and hit[0]() is items and hit[1]() is grid.segments and hit[2]() is grid.one_sided:
+        return hit[3], hit[4]
     packed = (np.ascontiguousarray(grid.segments[items]), np.ascontiguousarray(grid.one_sided[items]))
-    _CELL_ORDERED[id(items)] = (weakref.ref(items), grid.segments) + packed
-    if len(_CELL_ORDERED) > 8:
-        _CELL_ORDERED.popitem(last=False)
+    if hit is None:
+        weakref.finalize(items, _CELL_ORDERED.pop, id(items), None)
+    _CELL_ORDERED[id(items)] = (weakref.ref(items), weakref.ref(grid.segments), weakref.ref(grid.one_sided)) + packed
     return packed
 
 
