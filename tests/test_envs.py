@@ -250,3 +250,50 @@ def test_sb3_ppo_and_recurrent_ppo_train_on_the_vecenv(track):
                          policy_kwargs={"net_arch": [16], "lstm_hidden_size": 16})
     model.learn(128)
     assert model.num_timesteps >= 128
+
+
+class _Counter:
+    """A stateful, unbatched opponent: drives straight at a speed set by its own step count."""
+
+    def reset(self, seed=None):
+        self.steps = 0
+
+    def act(self, obs):
+        self.steps += 1
+        return (0.0, min(0.1 * self.steps, 2.0))
+
+
+class _BadReset:
+    def reset(self, seed=None):
+        raise RuntimeError("no calibration file")
+
+    def act(self, obs):
+        return (0.0, 1.0)
+
+
+def test_unbatched_opponents_get_one_instance_per_world(track):
+    from f1tenth_h2h.agents.registry import register_agent
+    from f1tenth_h2h.envs.opponents import OpponentPool
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    register_agent("counter_test_agent", _Counter, overwrite=True)
+    scs = [scenario(opponent="counter_test_agent", seed=i) for i in range(3)]
+    venv = H2HVecEnv(track, n_envs=3, scenarios=scs, seed=0)
+    venv.reset()
+    for _ in range(5):
+        venv.step(np.tile([0.0, 1.0], (3, 1)))
+    agents = [venv.opponents.agent_for(sc, w).agent for w, sc in enumerate(scs)]
+    assert len({id(a) for a in agents}) == 3 and [a.steps for a in agents] == [5, 5, 5]
+    # batched agents (Pure Pursuit) are shared by the worlds with the same configuration
+    pool = OpponentPool(track, venv.worlds.config)
+    assert pool.agent_for(scenario(), 0) is pool.agent_for(scenario(), 1)
+
+
+def test_opponent_failing_at_reset_ends_the_first_step(track):
+    from f1tenth_h2h.agents.registry import register_agent
+
+    register_agent("bad_reset_test_agent", _BadReset, overwrite=True)
+    env = H2HEnv(track, [scenario(opponent="bad_reset_test_agent")])
+    env.reset(seed=0)
+    _, _, term, _, info = env.step(np.array([0.0, 1.0]))
+    assert term and info["outcome"] == "opponent_fault" and "no calibration file" in info["opponent_fault"]

@@ -23,6 +23,11 @@ def opponent_key(scenario) -> tuple:
 class OpponentPool:
     """Opponent agents for the scenarios running in N worlds.
 
+    A batched agent (``batched = True``: Pure Pursuit, Follow-the-Gap, the lattice
+    expert) is built once per configuration and drives all worlds that share it in
+    one call; any other agent gets its own instance per world, so an agent with
+    memory (a recurrent policy, a plugin) never mixes two worlds' episodes.
+
     Args:
         track: the env's track (passed to agent constructors that take ``track``).
         sim_config: the simulator's config (its LiDAR, for agents that take ``lidar``).
@@ -31,49 +36,65 @@ class OpponentPool:
     def __init__(self, track, sim_config) -> None:
         self.track = track
         self.sim_config = sim_config
-        self._agents: dict[tuple, Any] = {}
+        self._shared: dict[tuple, Any] = {}
+        self._own: dict[tuple, Any] = {}
+        self._pending: dict[int, str] = {}
 
-    def agent_for(self, scenario):
-        """The (cached, fault-wrapped) agent for a scenario's opponent."""
+    def _build(self, scenario):
         from f1tenth_h2h.agents import SafeAgent, make_agent
 
-        key = opponent_key(scenario)
-        if key not in self._agents:
-            agent = make_agent(
-                scenario.opponent,
-                track=self.track,
-                lidar=self.sim_config.lidar,
-                beam_stride=self.sim_config.beam_stride,
-                control_dt=self.sim_config.control_dt,
-                line=scenario.r_opp,
-                speed_scale=scenario.alpha_opp,
-                speed_cap=scenario.opponent_speed_cap,
-                seed=scenario.seed,
-            )
-            self._agents[key] = SafeAgent(agent, role="opponent")
-        return self._agents[key]
+        agent = make_agent(
+            scenario.opponent,
+            track=self.track,
+            lidar=self.sim_config.lidar,
+            beam_stride=self.sim_config.beam_stride,
+            control_dt=self.sim_config.control_dt,
+            line=scenario.r_opp,
+            speed_scale=scenario.alpha_opp,
+            speed_cap=scenario.opponent_speed_cap,
+            seed=scenario.seed,
+        )
+        return SafeAgent(agent, role="opponent")
 
-    def reset(self, scenario, seed: int | None = None) -> None:
-        """Reset the scenario's opponent agent at the start of an episode."""
-        self.agent_for(scenario).reset(seed)
+    def agent_for(self, scenario, world: int = 0):
+        """The (cached, fault-wrapped) opponent agent of ``world`` running ``scenario``."""
+        key = opponent_key(scenario)
+        if key in self._shared:
+            return self._shared[key]
+        if (key, world) not in self._own:
+            agent = self._build(scenario)
+            if getattr(agent.agent, "batched", False):
+                self._shared[key] = agent
+                return agent
+            self._own[(key, world)] = agent
+        return self._own[(key, world)]
+
+    def reset(self, scenario, world: int = 0, seed: int | None = None) -> str | None:
+        """Reset ``world``'s opponent for a new episode; a failure is reported at its next `act`."""
+        fault = self.agent_for(scenario, world).reset(seed)
+        if fault is not None:
+            self._pending[world] = fault
+        else:
+            self._pending.pop(world, None)
+        return fault
 
     def act(self, scenarios: list, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, list[str | None]]:
         """Actions ``(N, 2)`` and per-world fault descriptions for the opponents.
 
         ``obs`` is the opponents' batched observation dict (leading dim N); worlds
-        whose scenario shares an opponent configuration are driven in one batch call.
+        that share one batched agent are driven in one call.
         """
         n = len(scenarios)
         actions = np.zeros((n, 2))
         faults: list[str | None] = [None] * n
-        groups: dict[tuple, list[int]] = {}
+        groups: dict[int, tuple[Any, list[int]]] = {}
         for w, sc in enumerate(scenarios):
-            groups.setdefault(opponent_key(sc), []).append(w)
-        for key, worlds in groups.items():
-            agent = self.agent_for(scenarios[worlds[0]])
+            agent = self.agent_for(sc, w)
+            groups.setdefault(id(agent), (agent, []))[1].append(w)
+        for agent, worlds in groups.values():
             idx = np.asarray(worlds)
             acts, errs = agent.act_batch(select(obs, idx))
             actions[idx] = acts
             for w, e in zip(worlds, errs):
-                faults[w] = e
+                faults[w] = self._pending.pop(w, None) or e
         return actions, faults

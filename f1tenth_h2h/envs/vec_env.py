@@ -107,8 +107,8 @@ class H2HVecEnv(VecEnv):
 
     def _reset_worlds(self, idx: np.ndarray) -> None:
         scenarios = self.source.take(len(idx), self._np_random)
-        for sc in scenarios:
-            self.opponents.reset(sc, seed=sc.seed)
+        for i, sc in zip(idx, scenarios):
+            self.opponents.reset(sc, world=int(i), seed=sc.seed)
         noise_seed = int(self._np_random.integers(2**31))
         self._obs = self.worlds.reset_worlds(idx, scenarios, seed=noise_seed)
         for i, sc in zip(idx, scenarios):

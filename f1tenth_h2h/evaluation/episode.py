@@ -25,7 +25,7 @@ def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 
                        control_dt=cfg.control_dt, line="center", **(ego_kwargs or {}))
     agent.reset(seed=scenario.seed)
     pool = OpponentPool(env.track, cfg)
-    fault = pool.agent_for(scenario).reset(seed=scenario.seed)
+    pool.reset(scenario, seed=scenario.seed)
     obs, _ = env.reset(seed=scenario.seed, options={"scenario": scenario})
     states = [env.worlds.sim.state[0].copy()]
     frames = [env.render()] if render else []
@@ -34,9 +34,8 @@ def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 
     while env.agents:
         opp_obs = {k: v[None] for k, v in obs["opponent"].items()}
         opp_action, faults = pool.act([scenario], opp_obs)
-        fault = fault or faults[0]
         obs, _, _, _, infos = env.advance({"ego": np.asarray(agent.act(obs["ego"])), "opponent": opp_action[0]},
-                                          opponent_fault=fault)
+                                          opponent_fault=faults[0])
         states.append(env.worlds.sim.state[0].copy())
         step += 1
         if render and (step % frame_every == 0 or not env.agents):

@@ -81,9 +81,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
-    faults: list[str | None] = [None] * k
     for i, sc in enumerate(scenarios):
-        faults[i] = opponents.agent_for(sc).reset(seed=sc.seed)
+        opponents.reset(sc, world=i, seed=sc.seed)
     obs = worlds.reset_worlds(np.arange(k), list(scenarios), seed=scenarios[0].seed)
     records: list[dict | None] = [None] * k
     done = np.zeros(k, bool)
@@ -92,8 +91,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         ego_obs = {key: v[:, 0] for key, v in obs.items()}
         opp_obs = {key: v[:, 1] for key, v in obs.items()}
         actions[:, 0] = ego_actions(egos, ego_obs)
-        actions[:, 1], step_faults = opponents.act(list(scenarios), opp_obs)
-        faults = [f or g for f, g in zip(faults, step_faults)]
+        actions[:, 1], faults = opponents.act(list(scenarios), opp_obs)
         actions[done] = 0.0
         if on_step is not None:
             on_step(obs, actions, ~done)
