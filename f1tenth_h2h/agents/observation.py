@@ -22,10 +22,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from f1tenth_h2h.envs.observations import OBS_KEYS  # noqa: F401 (re-exported: the keys of an observation)
 from f1tenth_h2h.errors import AgentError
-
-OBS_KEYS: tuple[str, ...] = ("scan", "speed", "pose", "velocity", "yaw_rate", "steer", "frenet")
-"""Keys of a per-car observation dict, in documentation order."""
 
 VECTOR_BEAMS = 180
 """Beams in the flat observation vector (End2Race: every 8th of 1440)."""
@@ -36,12 +34,12 @@ VECTOR_SIZE = VECTOR_BEAMS + 1
 
 @lru_cache(maxsize=32)
 def _beam_angles(n_beams: int, fov: float, layout: str) -> np.ndarray:
-    if layout == "circle":
-        angles = -fov / 2.0 + np.arange(n_beams) * (fov / n_beams)
-    elif layout == "gym":
-        angles = -fov / 2.0 + np.arange(n_beams) * (fov / max(n_beams - 1, 1))
-    else:
-        raise AgentError(f"unknown LiDAR layout {layout!r}; expected 'circle' or 'gym'")
+    from f1tenth_h2h.sim.beams import layout_angles
+
+    try:
+        angles = layout_angles(n_beams, fov, layout)
+    except ValueError as err:
+        raise AgentError(str(err)) from err
     angles.setflags(write=False)
     return angles
 

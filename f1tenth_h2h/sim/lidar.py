@@ -33,9 +33,9 @@ import numba as nb
 import numpy as np
 
 from f1tenth_h2h.errors import SimulationError
+from f1tenth_h2h.sim.beams import LAYOUTS, layout_angles
 from f1tenth_h2h.sim.segment_grid import CellTable, SegmentGrid, cell_range
 
-LAYOUTS = ("circle", "gym")
 _PAD = 1e-9
 """Padding of every angular interval, in pseudo-angle units (≈ 1e-9 rad)."""
 _S_TOL = 1e-9
@@ -92,9 +92,7 @@ class LidarConfig:
 
     def angles(self) -> np.ndarray:
         """``(n_beams,)`` body-frame beam angles (rad), increasing (counter-clockwise)."""
-        i = np.arange(self.n_beams, dtype=np.float64)
-        step = self.fov / (self.n_beams if self.layout == "circle" else self.n_beams - 1)
-        return -0.5 * self.fov + i * step
+        return layout_angles(self.n_beams, self.fov, self.layout)
 
     def beam_indices(self, stride: int = 1) -> np.ndarray:
         """Indices of every ``stride``-th beam (``0, stride, 2·stride, …``)."""
