@@ -37,7 +37,19 @@ range is below ``range_max``; walls count, as they do in the scan), speed scales
   off its plan. Starting from the measured state instead makes Pure Pursuit chase
   its own tracking error (the car drifts wide in corners).
 * Tracking: Pure Pursuit on the chosen path with lookahead ``0.5 + 0.1·v`` m capped
-  at 1.5 m (shorter than the opponent's, which cuts corners by up to 0.66 m).
+  at 1.5 m (shorter than the opponent's, which cuts corners by up to 0.66 m), divided
+  by ``1 + c·max|κ_path|`` (``c = 3`` m, never below 0.5 m) with ``κ_path`` the plan's
+  curvature at 5 points within the lookahead: a long lookahead on a bend or a lateral
+  move cuts inside the plan and leaves heading error that overshoots the offset at
+  6–7 m/s. Measured (wall/car hits, overtakes) on Austin ``subset(144, seed=1)``,
+  ``seed=2`` and Moscow ``subset(144, seed=1)``: ``c = 0``: 6/14/122, 7/13/122,
+  6/19/119; ``c = 1``: 5/10/128, 4/12/126, 3/19/122; ``c = 3``: 1/6/135, 0/10/132,
+  2/17/125; ``c = 5`` oscillates: 16/7/119, 10/9/123, 3/17/124. Timed laps with
+  ``c = 3``: 63.5 / 52.6 / 50.7 / 63.9 s (were 63.6 / 52.8 / 50.9 / 64.2 s). Full
+  720 grids, car/wall hits: Austin 62/40 → 45/5 (664 overtakes), Moscow 88/24 →
+  81/9 (629 overtakes). A
+  rear-wheel-feedback tracker (``atan(L·κ_path)`` feedforward + heading/offset
+  feedback) was worse at every gain tried (Austin seed 1: 12–28 wall hits).
 * Longitudinal: from the current speed, each 0.1 s step moves toward
   ``scale × profile(s)`` by at most the profile's own acceleration/braking limits
   (5 / 7 m/s²); the car advances ``v·dt`` along the candidate path.
@@ -96,7 +108,8 @@ _GEOM_SAMPLES = 10  # curvature/corridor samples along the lateral transition
 _X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
 # params vector
 (_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
- _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT, _P_THIN) = range(23)
+ _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT, _P_THIN,
+ _P_LDK) = range(24)
 
 
 def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
@@ -330,8 +343,15 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     fallback = bj < 0
     if fallback:
         bj, bk = aj, ak
-    # Pure Pursuit on the chosen path
+    # Pure Pursuit on the chosen path; the lookahead shrinks with the path's peak |κ| within it
     ld = min(max(p[_P_LD0] + p[_P_LDGAIN] * v0, p[_P_LD0]), p[_P_LDMAX])
+    kmax = 0.0
+    for m in range(1, 6):
+        xs = m * ld / 5.0
+        dq, dq1, dq2 = _lateral(xs / lat_len, d0, big_d1, big_d2, offsets[bj])
+        rq = _row(table, ds, s0 + xs)
+        kmax = max(kmax, abs(_path_curvature(rq[_KAPPA], dq, dq1 / lat_len, dq2 / (lat_len * lat_len))))
+    ld = max(p[_P_LD0], ld / (1.0 + p[_P_LDK] * kmax))
     d, _, _ = _lateral(ld / lat_len, d0, big_d1, big_d2, offsets[bj])
     row = _row(table, ds, s0 + ld)
     gx = row[_X] + row[_NX] * d - x
@@ -398,6 +418,8 @@ class LatticePlanner:
         edge_margin: kept between the car's side and the nominal track edge, m.
         half_width: car half width, m.
         lookahead: Pure Pursuit ``(min m, gain s, max m)`` on the chosen path.
+        lookahead_curvature: ``c`` (m) in ``ld / (1 + c·max|κ_path|)``, the lookahead's
+            shrink on curved stretches of the plan (0 keeps the constant lookahead).
         speed_cap: top speed command, m/s.
         reference: a ready reference line instead of ``track`` + ``line``; the
             corridor is then ``±corridor`` metres.
@@ -435,6 +457,7 @@ class LatticePlanner:
         reference: "ReferenceLine | Any | None" = None,
         corridor: float = 1.1,
         scan_thinning: float = 0.0,
+        lookahead_curvature: float = 3.0,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
 
@@ -473,7 +496,8 @@ class LatticePlanner:
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
         self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
                                 math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
-                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, scan_thinning], dtype=np.float64)
+                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, scan_thinning,
+                                lookahead_curvature], dtype=np.float64)
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None
