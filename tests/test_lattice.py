@@ -147,3 +147,21 @@ def test_laps_a_procedural_track_alone():
     result = timed_trial("lattice", "procedural:3", max_time=40.0, sim_config=SimConfig(beam_stride=8))
     assert result["completed"] and not result["crashed"]
     assert result["mean_speed"] > 6.0
+
+
+def test_lookahead_shrinks_only_on_a_curved_plan(stadium):
+    """``lookahead_curvature`` shortens Pure Pursuit's lookahead where the plan bends."""
+    pose = np.array([X0, 0.0, 0.0])
+    straight = synthetic_scan(WALLS, pose, 1440)
+    swerve = synthetic_scan(np.vstack([WALLS, _box(X0 + 3.0, 0.0)]), pose, 1440)
+    steers = {}
+    for c in (0.0, 3.0):
+        for name, scan in (("straight", straight), ("swerve", swerve)):
+            agent = LatticePlanner(reference=stadium, lookahead_curvature=c)
+            steers[c, name] = agent.act(_obs(scan, 7.0))[0]
+    # a straight plan has no curvature: the setting changes nothing
+    assert steers[0.0, "straight"] == steers[3.0, "straight"]
+    # the swerve bends the plan, so the lookahead (and the steer) changes, still toward the offset;
+    # at the start of a quintic the target point nearer the car sits even closer to the line
+    assert np.sign(steers[3.0, "swerve"]) == np.sign(steers[0.0, "swerve"])
+    assert abs(steers[3.0, "swerve"] - steers[0.0, "swerve"]) > 1e-4
