@@ -8,8 +8,7 @@ stays cheap.
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from f1tenth_h2h._lazy import lazy_attributes
 
 __version__ = "0.1.0"
 
@@ -42,11 +41,4 @@ def _register_gymnasium_env() -> None:
 _register_gymnasium_env()
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'f1tenth_h2h' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)

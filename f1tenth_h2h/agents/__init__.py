@@ -5,8 +5,7 @@ classes are imported on first use.
 """
 from __future__ import annotations
 
-from typing import Any
-
+from f1tenth_h2h._lazy import lazy_attributes
 from f1tenth_h2h.agents.base import (
     Agent,
     SafeAgent,
@@ -42,10 +41,5 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    """Import built-in agents lazily (FollowTheGap pulls in numba)."""
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# built-in agents import on first use (FollowTheGap pulls in numba)
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)

@@ -5,8 +5,7 @@ do) does not pull in the simulator, PettingZoo or Stable-Baselines3.
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from f1tenth_h2h._lazy import lazy_attributes
 
 ENV_ID = "f1tenth_h2h/H2H-v0"
 
@@ -23,7 +22,4 @@ _LAZY = {
 __all__ = ["ENV_ID", *_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'f1tenth_h2h.envs' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)

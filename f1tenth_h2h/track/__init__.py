@@ -9,8 +9,9 @@ loads neither scipy, shapely nor numba.
 """
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from f1tenth_h2h._lazy import lazy_attributes
 
 from f1tenth_h2h.track.track import Track
 
@@ -22,25 +23,19 @@ if TYPE_CHECKING:
     from f1tenth_h2h.track.reference import ReferenceLine
 
 _LAZY = {
-    "load_track": "lookup",
-    "list_tracks": "lookup",
-    "download_tracks": "lookup",
-    "generate_procedural_track": "procedural",
-    "OccupancyMap": "occupancy",
-    "ClosedCurve": "geometry",
-    "ReferenceLine": "reference",
+    "load_track": "f1tenth_h2h.track.lookup",
+    "list_tracks": "f1tenth_h2h.track.lookup",
+    "download_tracks": "f1tenth_h2h.track.lookup",
+    "generate_procedural_track": "f1tenth_h2h.track.procedural",
+    "OccupancyMap": "f1tenth_h2h.track.occupancy",
+    "ClosedCurve": "f1tenth_h2h.track.geometry",
+    "ReferenceLine": "f1tenth_h2h.track.reference",
 }
 
 __all__ = ["Track", *_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        module = importlib.import_module(f"f1tenth_h2h.track.{_LAZY[name]}")
-        value = getattr(module, name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'f1tenth_h2h.track' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)
 
 
 def __dir__() -> list[str]:

@@ -4,8 +4,7 @@ Names load on first use, so importing this package pulls in neither torch nor nu
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from f1tenth_h2h._lazy import lazy_attributes
 
 _LAZY = {
     "collect_demonstrations": "f1tenth_h2h.training.demonstrations",
@@ -16,11 +15,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'f1tenth_h2h.training' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)
