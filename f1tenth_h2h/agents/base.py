@@ -31,6 +31,18 @@ class Agent(Protocol):
         """Return ``(steer [rad], speed [m/s])`` for one per-car observation dict."""
 
 
+def resolve_reference(track: Any, line: str, reference: Any, who: str) -> Any:
+    """The reference line a map-based agent follows: ``reference`` if given, else the track's ``line``."""
+    if reference is not None:
+        return reference
+    if track is None:
+        raise AgentError(f"{who} needs a track (and a line name) or a reference line")
+    try:
+        return track.reference_line(line)
+    except KeyError as err:
+        raise AgentError(f"{who}: {err.args[0]}") from err
+
+
 def agent_name(agent: Any) -> str:
     """A short human name for an agent (its ``name`` attribute, else its class name)."""
     name = getattr(agent, "name", None)

@@ -78,7 +78,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numba import njit
 
-from f1tenth_h2h.agents.base import SPEED_MAX, STEER_LIMIT
+from f1tenth_h2h.agents.base import SPEED_MAX, STEER_LIMIT, resolve_reference
 from f1tenth_h2h.agents.observation import scan_angles
 from f1tenth_h2h.errors import AgentError
 
@@ -461,13 +461,7 @@ class LatticePlanner:
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
 
-        if reference is None:
-            if track is None:
-                raise AgentError("LatticePlanner needs a track (and a line name) or a reference line")
-            try:
-                reference = track.reference_line(line)
-            except KeyError as err:
-                raise AgentError(f"LatticePlanner: {err.args[0]}") from err
+        reference = resolve_reference(track, line, reference, "LatticePlanner")
         self.offsets = np.ascontiguousarray(offsets, dtype=np.float64).reshape(-1)
         self.speed_scales = np.ascontiguousarray(speed_scales, dtype=np.float64).reshape(-1)
         if self.offsets.size == 0 or not np.isfinite(self.offsets).all():

@@ -5,7 +5,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT
+from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT, resolve_reference
 from f1tenth_h2h.errors import AgentError
 
 if TYPE_CHECKING:
@@ -68,13 +68,7 @@ class PurePursuit:
         wheelbase: float = 0.33,
         reference: "ReferenceLine | Any | None" = None,
     ) -> None:
-        if reference is None:
-            if track is None:
-                raise AgentError("PurePursuit needs a track (and a line name) or a reference line")
-            try:
-                reference = track.reference_line(line)
-            except KeyError as err:
-                raise AgentError(f"PurePursuit: {err.args[0]}") from err
+        reference = resolve_reference(track, line, reference, "PurePursuit")
         if not speed_scale >= 0:
             raise AgentError(f"PurePursuit speed_scale must be >= 0, got {speed_scale!r}")
         if len(lookahead) != 3 or not 0 < lookahead[0] <= lookahead[2] or lookahead[1] < 0:
