@@ -93,6 +93,7 @@ class HeadToHeadWorlds:
             z2.copy(), z2.copy(), z2.copy(), np.zeros(n_worlds, int), np.ones(n_worlds, int), np.zeros(n_worlds)
         )
         self._frenet = np.zeros((n_worlds, N_CARS, 2))
+        self._collision = np.zeros((n_worlds, N_CARS), dtype=np.int8)
         self._start_cache: dict[Any, np.ndarray] = {}
 
     @property
@@ -107,7 +108,7 @@ class HeadToHeadWorlds:
             raise ValueError(f"{len(worlds)} worlds but {len(scenarios)} scenarios")
         poses = np.stack([self._start_poses(sc) for sc in scenarios])
         speeds = np.array([[sc.ego_speed0, sc.opp_speed0] for sc in scenarios], dtype=float)
-        self.sim.reset(poses, speeds, worlds=worlds, seed=seed)
+        self._collision = self.sim.reset(poses, speeds, worlds=worlds, seed=seed).collision
         st = self.stats
         for w, sc in zip(worlds, scenarios):
             self.scenarios[w] = sc
@@ -148,6 +149,7 @@ class HeadToHeadWorlds:
             this step and ``None`` elsewhere.
         """
         res = self.sim.step(actions)
+        self._collision = res.collision
         st = self.stats
         xy = res.state[..., [dynamics.X, dynamics.Y]]
         s, d = self.track.centerline.project(xy, s_hint=st.s, window=FRENET_WINDOW)
@@ -171,7 +173,7 @@ class HeadToHeadWorlds:
     def outcome(self, w: int, fault: str | None = None) -> dict[str, Any]:
         """The outcome record of world ``w`` as it stands now."""
         st = self.stats
-        code = self.sim._collision[w]
+        code = self._collision[w]
         gap = float(st.progress[w, EGO] - st.delta_s0[w] - st.progress[w, OPPONENT])
         n = max(int(st.steps[w]), 1)
         out = episode_outcome(

@@ -59,9 +59,7 @@ class H2HEnv(gymnasium.Env):
 
     def step(self, action):
         scenario = self.parallel.scenario
-        opp_action, faults = self.opponents.act([scenario], self._opp_obs)
-        if faults[0] is not None:
-            opp_action[0] = 0.0  # the opponent failed: hold it for this last step
+        opp_action, faults = self.opponents.act([scenario], self._opp_obs)  # (0, 0) if it failed
         actions = {"ego": np.asarray(action, dtype=np.float64), "opponent": opp_action[0]}
         obs, rew, term, trunc, infos = self.parallel.advance(actions, opponent_fault=faults[0])
         self._opp_obs = self._opponent_observation()

@@ -87,9 +87,7 @@ class H2HVecEnv(VecEnv):
     def step_wait(self):
         w = self.worlds
         opp_obs = {k: v[:, 1] for k, v in self._obs.items()}
-        self._actions[:, 1], faults = self.opponents.act(w.scenarios, opp_obs)
-        for i in np.flatnonzero([f is not None for f in faults]):
-            self._actions[i, 1] = 0.0
+        self._actions[:, 1], faults = self.opponents.act(w.scenarios, opp_obs)  # (0, 0) where faulty
         obs, rew, term, trunc, outcomes = w.step(self._actions, faults=faults)
         self._obs = obs
         dones = term | trunc

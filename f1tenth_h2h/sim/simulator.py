@@ -23,7 +23,7 @@ from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
 from f1tenth_h2h.sim import collisions, dynamics, lidar
 from f1tenth_h2h.sim.lidar import LidarConfig
-from f1tenth_h2h.sim.params import VehicleParams, stack_params
+from f1tenth_h2h.sim.params import LENGTH, WIDTH, VehicleParams, stack_params
 from f1tenth_h2h.sim.segment_grid import SegmentGrid
 
 N_CARS = 2
@@ -159,9 +159,7 @@ class Simulator:
             occupancy=(self.occupied, self.resolution, self.origin),
         )
         self.params = stack_params(params if params is not None else VehicleParams(), self.n_worlds)
-        self._dims = np.ascontiguousarray(
-            self.params[..., [dynamics_param("length"), dynamics_param("width")]]
-        )
+        self._dims = np.ascontiguousarray(self.params[..., [LENGTH, WIDTH]])
         self._beams = self.config.lidar.beam_view(self.config.beam_stride)
         n, b = self.n_worlds, self.config.n_beams
         self.state = np.zeros((n, N_CARS, dynamics.STATE_DIM))
@@ -325,10 +323,3 @@ def numba_threads(n: int):
         yield
     finally:
         numba.set_num_threads(previous)
-
-
-def dynamics_param(name: str) -> int:
-    """Index of a vehicle parameter in the ``(…, P)`` parameter arrays."""
-    from f1tenth_h2h.sim.params import PARAM_NAMES
-
-    return PARAM_NAMES.index(name)
