@@ -43,12 +43,15 @@ def _tracks_show(args: argparse.Namespace) -> int:
 
 
 def _start_state(track):
+    """Two cars 3 m apart on the center line, as ``(2, 7)`` states for the renderer."""
     import numpy as np
 
-    state = np.zeros((2, 7))
+    from f1tenth_h2h.envs.core import pose_on_line
+    from f1tenth_h2h.sim import dynamics as d
+
+    state = np.zeros((2, d.STATE_DIM))
     for car, s in enumerate((0.0, 3.0)):
-        state[car, :2] = track.centerline.position(s)
-        state[car, 4] = track.centerline.heading_at(s)
+        state[car, [d.X, d.Y, d.YAW]] = pose_on_line(track, s, "center")
     return state
 
 

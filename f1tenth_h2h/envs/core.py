@@ -37,16 +37,18 @@ def start_poses(track, scenario) -> np.ndarray:
             f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
             f"but this env runs on {track.name!r}"
         )
+    return np.stack([
+        pose_on_line(track, scenario.s0, scenario.ego_line),
+        pose_on_line(track, scenario.s0 + scenario.delta_s0, scenario.r_opp),
+    ])
+
+
+def pose_on_line(track, s: float, line: str) -> np.ndarray:
+    """``(x, y, yaw)`` on reference line ``line`` level with centerline arc length ``s``, facing along it."""
     center = track.centerline
-    poses = np.zeros((N_CARS, 3))
-    for car, (s, line_name) in enumerate(
-        ((scenario.s0, scenario.ego_line), (scenario.s0 + scenario.delta_s0, scenario.r_opp))
-    ):
-        line = track.reference_line(line_name).curve
-        s_line, _ = line.project(center.position(center.wrap(s)))
-        poses[car, :2] = line.position(s_line)
-        poses[car, 2] = line.heading_at(s_line)
-    return poses
+    curve = track.reference_line(line).curve
+    s_line, _ = curve.project(center.position(center.wrap(s)))
+    return np.array([*curve.position(s_line), curve.heading_at(s_line)])
 
 
 @dataclass

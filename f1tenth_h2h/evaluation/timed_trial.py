@@ -29,6 +29,7 @@ def timed_trial(
         ``record=True`` the ego's ``(T, 7)`` ``trajectory``.
     """
     from f1tenth_h2h.agents import make_agent
+    from f1tenth_h2h.envs.core import pose_on_line
     from f1tenth_h2h.envs.observations import full_observations
     from f1tenth_h2h.sim import dynamics
     from f1tenth_h2h.sim.simulator import NO_COLLISION, SimConfig, Simulator
@@ -40,9 +41,7 @@ def timed_trial(
                      control_dt=cfg.control_dt, line=line, seed=seed, **(agent_kwargs or {}))
     ego.reset(seed=seed)
     sim = Simulator.from_track(track, 1, config=cfg, seed=seed)
-    ref = track.reference_line(line).curve
-    s_line, _ = ref.project(track.centerline.position(track.centerline.wrap(s0)))
-    start = np.array([[[*ref.position(s_line), ref.heading_at(s_line)], PARKED]])
+    start = np.array([[pose_on_line(track, s0, line), PARKED]])
     res = sim.reset(start)
     center = track.centerline
     s_prev = np.array([center.project(res.state[0, 0, :2])[0]], dtype=float)
