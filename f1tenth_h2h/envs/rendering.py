@@ -71,11 +71,12 @@ class Renderer:
             del self._trails[car][: -self.trail]
         if self.show_scan and scans is not None and sim_config is not None:
             self._draw_scan(draw, state[0], scans[0], sim_config.beam_angles())
+        outlines = car_outlines(state)
         for car in range(2):
             if len(self._trails[car]) > 1:
                 pts = [tuple(p) for p in self.to_pixels(np.array(self._trails[car]))]
                 draw.line(pts, fill=CAR_COLORS[car], width=2)
-            draw.polygon([tuple(p) for p in self.to_pixels(car_outline(state[car]))], fill=CAR_COLORS[car])
+            draw.polygon([tuple(p) for p in self.to_pixels(outlines[car])], fill=CAR_COLORS[car])
         frame = np.asarray(img, dtype=np.uint8)
         if self.mode == "human":
             self._show(frame)
@@ -110,12 +111,16 @@ class Renderer:
             self._figure = None
 
 
-def car_outline(car_state: np.ndarray, length: float = 0.58, width: float = 0.31) -> np.ndarray:
-    """``(4, 2)`` corners of a car's footprint (centred on the reference point)."""
-    x, y, yaw = car_state[0], car_state[1], car_state[4]
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [length / 2, width / 2]
-    return np.stack([x + c * local[:, 0] - s * local[:, 1], y + s * local[:, 0] + c * local[:, 1]], -1)
+def car_outlines(state: np.ndarray, length: float = 0.58, width: float = 0.31) -> np.ndarray:
+    """``(2, 4, 2)`` footprint corners of a world's two cars (the collision check's own corners)."""
+    from f1tenth_h2h.sim import collisions
+    from f1tenth_h2h.sim import dynamics as d
+
+    poses = np.ascontiguousarray(state[None][..., [d.X, d.Y, d.YAW]], dtype=np.float64)
+    dims = np.tile(np.array([length, width]), (1, 2, 1))
+    out = np.zeros((1, 2, 4, 2))
+    collisions.car_corners(poses, dims, out)
+    return out[0]
 
 
 def save_animation(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20) -> Path:
