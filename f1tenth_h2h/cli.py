@@ -97,7 +97,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.limit:
         scenarios = scenarios.subset(args.limit, seed=0)
     start = time.perf_counter()
-    result = evaluate(args.ego, scenarios, workers=args.workers, sim_config=SimConfig(beam_stride=args.beam_stride))
+    result = evaluate(args.ego, scenarios, workers=args.workers, backend=args.backend,
+                      sim_config=SimConfig(beam_stride=args.beam_stride))
     elapsed = time.perf_counter() - start
     print(f"{args.ego} on {args.scenarios}: {len(result.records)} scenarios in {elapsed:.1f} s "
           f"({args.workers} workers, {1440 // args.beam_stride} beams)")
@@ -141,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("ego", help='agent spec: "pure_pursuit", "follow_the_gap", "lattice", "pkg.mod:Class", ...')
     ev.add_argument("scenarios", help='scenario set name or file, e.g. "austin_grid_v1"')
     ev.add_argument("--workers", type=int, default=2)
+    ev.add_argument("--backend", choices=["local", "process", "ray"], default=None,
+                    help="where chunks run (default: local for 1 worker, else a process pool)")
     ev.add_argument("--beam-stride", type=int, default=1, help="simulate every k-th of the 1440 beams")
     ev.add_argument("--limit", type=int, default=0, help="evaluate a seeded subset of this many scenarios")
     ev.add_argument("--csv", help="write per-scenario records to this CSV file")

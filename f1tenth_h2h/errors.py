@@ -36,3 +36,31 @@ class AgentError(F1TenthH2HError):
 
 class DatasetError(F1TenthH2HError):
     """A demonstration dataset is missing, malformed, or was made with another config."""
+
+
+class PolicyError(F1TenthH2HError):
+    """A policy network or checkpoint is malformed, or of another architecture than asked for."""
+
+
+class TrainingError(F1TenthH2HError):
+    """A training run cannot start or resume: bad configuration, or an output folder of another run."""
+
+
+class EvaluationError(F1TenthH2HError):
+    """Some chunks of an evaluation raised; the others' records are kept.
+
+    Attributes:
+        result: an `EvaluationResult` of the scenarios that finished (in scenario order).
+        failed: ids of the scenarios whose chunk raised, in scenario order.
+        errors: one ``(scenario ids of the chunk, error text with traceback)`` per failed chunk.
+    """
+
+    def __init__(self, message: str, result: "object", failed: list[str], errors: list[tuple[list[str], str]]) -> None:
+        super().__init__(message)
+        self.result = result
+        self.failed = failed
+        self.errors = errors
+
+
+class ShardError(F1TenthH2HError):
+    """A shard's worker raised or died; the message names the shard and its worlds."""

@@ -31,3 +31,27 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
         initializer=_share_cores,
         initargs=(threads,),
     )
+
+
+RAY_INSTALL_HINT = "pip install f1tenth_h2h[ray]"
+
+
+def import_ray():
+    """The ``ray`` module, or an ImportError that says how to install it."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError(f"the 'ray' backend needs Ray, which is not installed: {RAY_INSTALL_HINT}") from err
+    return ray
+
+
+def init_ray(address: str | None = None):
+    """Connect to Ray once: ``address`` / ``$RAY_ADDRESS``, an initialised Ray, or a new local one."""
+    ray = import_ray()
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(include_dashboard=False, log_to_driver=False)
+    return ray

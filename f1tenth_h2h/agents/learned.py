@@ -1,16 +1,22 @@
-"""Drive with a trained policy file: an SB3 model zip, a TorchScript module, or an ONNX graph.
+"""Drive with a trained policy file: an End2Race ``.ckpt``, an SB3 model zip, a TorchScript module, or an ONNX graph.
 
 Policy input conventions (``K`` = batch of worlds):
 
-* **Flat vector** (TorchScript, ONNX, and SB3 models with a 1-D ``Box`` observation
-  space): :func:`~f1tenth_h2h.agents.observation.obs_to_vector`, i.e. ``n_beams``
-  ranges in metres (default 180 = every 8th of 1440) then the own speed in m/s,
-  float32 ``(K, n_beams + 1)``. ``n_beams`` is taken from the SB3 observation space,
-  else a TorchScript module's integer attribute ``n_beams``, else the ONNX input
-  width, else the ``n_beams`` argument (default 180).
+* **Flat vector** (End2Race checkpoints, TorchScript, ONNX, and SB3 models with a 1-D
+  ``Box`` observation space): :func:`~f1tenth_h2h.agents.observation.obs_to_vector`,
+  i.e. ``n_beams`` ranges in metres (default 180 = every 8th of 1440) then the own
+  speed in m/s, float32 ``(K, n_beams + 1)``. ``n_beams`` is taken from the
+  checkpoint's network config, the SB3 observation space, else a TorchScript module's
+  integer attribute ``n_beams``, else the ONNX input width, else the ``n_beams``
+  argument (default 180).
 * **SB3 with a ``Dict`` observation space**: the observation dict's keys named by the
   space, reshaped to the space's shapes.
 * **Output**: ``(K, 2)`` = ``(steer [rad], speed [m/s])`` in physical units.
+
+End2Race ``.ckpt`` files (:mod:`f1tenth_h2h.policies.checkpoint`) run the network
+eagerly (:class:`~f1tenth_h2h.policies.runner.PolicyRunner`), one state row per world.
+:mod:`f1tenth_h2h.policies.export` writes them as TorchScript or ONNX in the
+conventions below.
 
 TorchScript modules: ``forward(obs) -> action`` (stateless), or recurrent
 ``forward(obs, h: Optional[Tensor]) -> Tuple[action, h]`` where ``h = None`` means
@@ -198,6 +204,7 @@ class _OnnxRunner:
         self.inputs = self.session.get_inputs()
         if len(self.inputs) not in (1, 2):
             raise AgentError(f"ONNX model {path} has {len(self.inputs)} inputs; expected (obs) or (obs, h)")
+        self.recurrent = len(self.inputs) == 2
         width = self.inputs[0].shape[-1]
         self.n_beams = n_beams or (width - 1 if isinstance(width, int) else VECTOR_BEAMS)
         self.reset()
@@ -222,7 +229,15 @@ class _OnnxRunner:
         return np.asarray(outputs[0], dtype=np.float64).reshape(-1, 2)
 
 
-_BUILTIN = {".zip": _SB3Runner, ".onnx": _OnnxRunner}
+def _checkpoint_runner(path: Path, **kwargs: Any) -> Any:
+    """An End2Race ``.ckpt`` (imports torch only now)."""
+    _need("torch", f"loading End2Race checkpoint {path}", "torch")
+    from f1tenth_h2h.policies.runner import load_runner
+
+    return load_runner(path, **kwargs)
+
+
+_BUILTIN = {".zip": _SB3Runner, ".onnx": _OnnxRunner, ".ckpt": _checkpoint_runner}
 _TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".jit", ".torchscript")
 
 
@@ -230,8 +245,9 @@ class LearnedAgent:
     """An agent driven by a trained policy file (see the module docstring for conventions).
 
     Args:
-        path: ``.zip`` (SB3), ``.onnx``, or a TorchScript file (``.pt``, ``.ts``, ``.jit``, …).
-        device: torch device for SB3/TorchScript.
+        path: ``.ckpt`` (End2Race checkpoint), ``.zip`` (SB3), ``.onnx``, or a
+            TorchScript file (``.pt``, ``.ts``, ``.jit``, …).
+        device: torch device for checkpoints, SB3 and TorchScript.
         deterministic: SB3 only: the distribution's mode instead of a sample.
         algo: SB3 only: algorithm name or class when it is not PPO/RecurrentPPO/SAC/TD3.
         n_beams: override the number of beams in the flat vector.
@@ -256,6 +272,11 @@ class LearnedAgent:
         else:
             known = sorted({*_LOADERS, *_BUILTIN, *_TORCHSCRIPT_SUFFIXES})
             raise AgentError(f"LearnedAgent: cannot tell the format of {self.path}; known suffixes: {', '.join(known)}")
+
+    @property
+    def recurrent(self) -> bool:
+        """Whether the policy keeps state between steps (then one instance serves one set of episodes)."""
+        return bool(getattr(self.runner, "recurrent", False))
 
     def reset(self, seed: int | None = None) -> None:
         """Clear the recurrent state (the next step is an episode start)."""

@@ -16,6 +16,7 @@ _LAZY = {
     "H2HParallelEnv": "f1tenth_h2h.envs.parallel",
     "H2HEnv": "f1tenth_h2h.envs.single",
     "H2HVecEnv": "f1tenth_h2h.envs.vec_env",
+    "ShardedVecEnv": "f1tenth_h2h.envs.sharded_vec_env",
     "RewardConfig": "f1tenth_h2h.envs.rewards",
 }
 

@@ -23,10 +23,11 @@ def opponent_key(scenario) -> tuple:
 class OpponentPool:
     """Opponent agents for the scenarios running in N worlds.
 
-    A batched agent (``batched = True``: Pure Pursuit, Follow-the-Gap, the lattice
-    expert) is built once per configuration and drives all worlds that share it in
-    one call; any other agent gets its own instance per world, so an agent with
-    memory (a recurrent policy, a plugin) never mixes two worlds' episodes.
+    A batched, stateless agent (``batched = True``: Pure Pursuit, Follow-the-Gap, the
+    lattice expert) is built once per configuration and drives all worlds that share it
+    in one call; any other agent (``recurrent = True`` policies, plugins) gets its own
+    instance per world, so its memory never mixes two worlds' episodes, which start and
+    end at different times under auto-reset.
 
     Args:
         track: the env's track (passed to agent constructors that take ``track``).
@@ -63,7 +64,7 @@ class OpponentPool:
             return self._shared[key]
         if (key, world) not in self._own:
             agent = self._build(scenario)
-            if getattr(agent.agent, "batched", False):
+            if getattr(agent.agent, "batched", False) and not getattr(agent.agent, "recurrent", False):
                 self._shared[key] = agent
                 return agent
             self._own[(key, world)] = agent

@@ -43,6 +43,10 @@ class ScenarioSource:
                 )
         self._cursor = 0
 
+    def restart(self) -> None:
+        """Start the cycle again from the first scenario (a seeded reset does this)."""
+        self._cursor = 0
+
     def __len__(self) -> int:
         return len(self.scenarios) if self.scenarios is not None else 0
 

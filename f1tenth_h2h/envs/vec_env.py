@@ -71,8 +71,9 @@ class H2HVecEnv(VecEnv):
     # ------------------------------------------------------------------ API
     def reset(self):
         seed = next((s for s in self._seeds if s is not None), None)
-        if seed is not None:
+        if seed is not None:  # a seeded reset replays the same scenarios, however used the env is
             self._np_random, _ = seeding.np_random(seed)
+            self.source.restart()
         self._reset_worlds(np.arange(self.num_envs))
         self._reset_seeds()
         self._reset_options()

@@ -7,14 +7,12 @@ own episode (outcome ``opponent_fault``); the run goes on.
 from __future__ import annotations
 
 import os
-from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
-from f1tenth_h2h.workers import process_pool
 
 
 @dataclass
@@ -112,6 +110,7 @@ def evaluate(
     scenarios: Sequence,
     *,
     workers: int = 1,
+    backend: Any = None,
     batch_size: int = 40,
     progress: bool = True,
     sim_config=None,
@@ -123,7 +122,12 @@ def evaluate(
         ego: an agent spec (``"pure_pursuit"``, ``"package.module:Class"``, a class, a
             factory) or an instance (copied per world unless it is batched).
         scenarios: a `ScenarioSet` or a list of scenarios (any tracks).
-        workers: processes to run chunks in (1 = in this process).
+        workers: processes for the ``"process"`` backend (1 = in this process when
+            ``backend`` is ``None``).
+        backend: where chunks run: ``"local"`` (this process), ``"process"`` (a spawned
+            pool of ``workers``), ``"ray"`` (Ray tasks, one CPU each; the cluster sets
+            the parallelism) or a `~f1tenth_h2h.evaluation.backends.Backend`;
+            ``None`` = local for 1 worker, else process. Records are the same for all.
         batch_size: scenarios simulated together per chunk.
         progress: show a progress bar.
         sim_config: simulator options (default: 40 Hz, full 1440-beam scans).
@@ -133,12 +137,19 @@ def evaluate(
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
         acceleration, collision kind, the scenario's fields) and the aggregate
         (safety %, overtake %, follow %, mean speed, peak lateral acceleration).
+
+    Raises:
+        EvaluationError: after every chunk has run, if any raised; it names the failed
+            scenarios and carries the others' records as ``.result``.
     """
     from tqdm.auto import tqdm
+
+    from f1tenth_h2h.evaluation.backends import EvaluationError, make_backend
 
     scenarios = list(scenarios)
     if not scenarios:
         raise ValueError("no scenarios to evaluate")
+    runner = make_backend(backend, workers)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
     for i, sc in enumerate(scenarios):
@@ -146,20 +157,35 @@ def evaluate(
     for idx in by_track.values():
         chunks += [idx[j:j + batch_size] for j in range(0, len(idx), batch_size)]
     records: list[dict | None] = [None] * len(scenarios)
+    errors: list[tuple[list[str], str]] = []
+    first_error: BaseException | None = None
     bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
-    if workers <= 1:
-        for idx in chunks:
-            for i, rec in zip(idx, run_chunk(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs)):
+    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs) for idx in chunks]
+    for out in runner.map(run_chunk, args):
+        idx = chunks[out.index]
+        if out.error is None:
+            for i, rec in zip(idx, out.result):
                 records[i] = rec
-            bar.update(len(idx))
-    else:
-        with process_pool(workers) as pool:
-            futures = {pool.submit(run_chunk, ego, [scenarios[i] for i in idx], sim_config, ego_kwargs): idx
-                       for idx in chunks}
-            for fut in as_completed(futures):
-                idx = futures[fut]
-                for i, rec in zip(idx, fut.result()):
-                    records[i] = rec
-                bar.update(len(idx))
+        else:
+            errors.append(([_scenario_id(scenarios[i], i) for i in idx], out.traceback or repr(out.error)))
+            first_error = first_error or out.error
+        bar.update(len(idx))
     bar.close()
-    return EvaluationResult(records, aggregate(records))
+    done = [r for r in records if r is not None]
+    result = EvaluationResult(done, aggregate(done))
+    if errors:
+        failed = [_scenario_id(sc, i) for i, sc in enumerate(scenarios) if records[i] is None]
+        last_line = (errors[0][1].strip().splitlines() or ["?"])[-1]
+        raise EvaluationError(
+            f"{len(errors)} of {len(chunks)} chunks raised on backend {runner.name!r}; "
+            f"{len(failed)} of {len(scenarios)} scenarios have no record "
+            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}). First error: {last_line}. "
+            "The finished scenarios' records are in the exception's .result.",
+            result, failed, errors,
+        ) from first_error
+    return result
+
+
+def _scenario_id(scenario, index: int) -> str:
+    """The scenario's id, or its position in the list when it has none."""
+    return scenario.scenario_id or f"#{index}"

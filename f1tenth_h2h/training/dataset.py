@@ -45,13 +45,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Iterator
 
 import numpy as np
 
+from f1tenth_h2h.atomic import atomic_write, write_json  # noqa: F401 (re-exported)
 from f1tenth_h2h.errors import DatasetError
 
 FORMAT_NAME = "f1tenth_h2h.demonstrations"
@@ -63,42 +63,8 @@ STEP_DTYPES = {"scan": np.float16, "speed": np.float32, "action": np.float32, "p
                "car_speed": np.float32, "frenet": np.float32, "time": np.float32}
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
 def shard_name(i: int) -> str:
     return f"shard_{i:05d}.npz"
-
-
-# ------------------------------------------------------------------ atomic writes
-def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> Path:
-    """Write ``path`` through ``write(file)`` into a temporary file, then rename it in place.
-
-    A crash or exception leaves either the old file or none, never a partial one; the
-    temporary file is removed on failure.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-def write_json(path: str | os.PathLike, doc: Any) -> Path:
-    return atomic_write(path, lambda f: json.dump(doc, f, indent=1, sort_keys=False), mode="w")
 
 
 def write_shard(path: str | os.PathLike, steps: dict[str, np.ndarray], offsets: np.ndarray, meta: dict) -> Path:

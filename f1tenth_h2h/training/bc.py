@@ -1,0 +1,486 @@
+"""Behaviour cloning of the expert's demonstrations (SPEC §6 "BC", paper §III-D/§IV-A).
+
+Whole episodes (8 s = 320 steps) go through `End2RaceNet` from the zero state; the loss
+is ``speed_weight · MSE(speed) + MSE(steer)`` over the real steps only (padding after a
+short episode is masked out); Adam. Episodes, not steps, are split into training and
+validation sets (seeded), so the validation loss measures unseen scenarios.
+
+An output folder holds one run::
+
+    config.json   BCConfig, network config, dataset identity and split
+    curve.csv     one row per finished epoch (rewritten atomically every epoch)
+    last.pt       training state: model, optimizer, best weights, curve (every
+                  ``checkpoint_every`` epochs, atomically; ``torch.load(weights_only=True)``)
+    policy.ckpt   the best-validation network (`f1tenth_h2h.policies.checkpoint`)
+    tb/           TensorBoard events, when tensorboard is installed
+
+Rerunning `train_bc` on the same folder resumes after the last saved epoch. All
+randomness of epoch ``e`` (shuffle order, speed-mask draws) is seeded from
+``(seed, e)``, so no RNG state has to be carried over and a resumed CPU run equals an
+uninterrupted one bit for bit.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from f1tenth_h2h.atomic import atomic_write, write_json
+from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
+from f1tenth_h2h.policies.checkpoint import save_policy
+from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
+from f1tenth_h2h.training.dataset import DemonstrationDataset
+from f1tenth_h2h.training.resume import config_differences
+
+STATE_FORMAT = "f1tenth_h2h.bc_state"
+STATE_VERSION = 1
+CURVE_COLUMNS = ("epoch", "train_loss", "val_loss", "train_steer_mse", "train_speed_mse",
+                 "val_steer_mse", "val_speed_mse", "lr", "seconds")
+RESUMABLE_CHANGES = ("epochs", "device", "checkpoint_every", "num_threads")
+"""BCConfig fields a resumed run may change: they do not alter what an epoch computes."""
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning settings (defaults: the paper's, SPEC §6).
+
+    Args:
+        variant: network variant, a name in `VARIANTS` (``gru`` = the paper's).
+        network: `NetworkConfig` field overrides on top of the variant, e.g. ``{"hidden": 64}``.
+        epochs: passes over the training episodes (paper: 500).
+        lr: Adam learning rate (paper: 1e-4), of the first epoch.
+        lr_final: if set, the rate decays along a cosine from ``lr`` (first epoch) to this
+            (last epoch); None = constant (the paper's). A high start with a decay learns
+            in far fewer epochs than a constant rate, which is what CPU presets need.
+        batch_size: whole episodes per optimiser step.
+        val_fraction: share of the (kept) episodes held out for validation, split by a
+            seeded shuffle; 0 = no validation set (the best epoch is then the lowest train loss).
+        speed_weight: weight of the speed MSE against the steering MSE (paper: 0.05).
+        grad_clip: max gradient norm, or None for no clipping.
+        seed: network init, split, shuffle order and speed-mask draws.
+        device: ``auto`` (CUDA if available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``.
+        checkpoint_every: epochs between training-state saves (a crash loses at most this many).
+        num_threads: torch CPU threads during training (None = torch's default).
+        drop_collisions: train without the episodes that ended in a collision (the paper does).
+    """
+
+    variant: str = "gru"
+    network: dict = field(default_factory=dict)
+    epochs: int = 500
+    lr: float = 1e-4
+    lr_final: float | None = None
+    batch_size: int = 32
+    val_fraction: float = 0.1
+    speed_weight: float = 0.05
+    grad_clip: float | None = 1.0
+    seed: int = 0
+    device: str = "auto"
+    checkpoint_every: int = 1
+    num_threads: int | None = None
+    drop_collisions: bool = True
+
+    def __post_init__(self) -> None:
+        def positive_int(name: str) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise TrainingError(f"BCConfig.{name} must be a positive integer, got {v!r}")
+
+        for name in ("epochs", "batch_size", "checkpoint_every"):
+            positive_int(name)
+        if self.num_threads is not None:
+            positive_int("num_threads")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise TrainingError(f"BCConfig.seed must be an integer, got {self.seed!r}")
+        if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
+            raise TrainingError(f"BCConfig.lr must be a positive finite number, got {self.lr!r}")
+        if self.lr_final is not None and not (isinstance(self.lr_final, (int, float))
+                                              and math.isfinite(self.lr_final) and self.lr_final > 0):
+            raise TrainingError(f"BCConfig.lr_final must be None or a positive finite number, got {self.lr_final!r}")
+        if not (isinstance(self.val_fraction, (int, float)) and 0.0 <= self.val_fraction < 1.0):
+            raise TrainingError(f"BCConfig.val_fraction must be in [0, 1), got {self.val_fraction!r}")
+        if not (isinstance(self.speed_weight, (int, float)) and math.isfinite(self.speed_weight)
+                and self.speed_weight >= 0):
+            raise TrainingError(f"BCConfig.speed_weight must be a finite number >= 0, got {self.speed_weight!r}")
+        if self.grad_clip is not None and not (isinstance(self.grad_clip, (int, float))
+                                               and math.isfinite(self.grad_clip) and self.grad_clip > 0):
+            raise TrainingError(f"BCConfig.grad_clip must be None or a positive number, got {self.grad_clip!r}")
+        if self.variant not in VARIANTS:
+            raise TrainingError(f"BCConfig.variant: unknown End2Race variant {self.variant!r}; "
+                                f"known: {', '.join(VARIANTS)}")
+        if not isinstance(self.network, dict):
+            raise TrainingError(f"BCConfig.network must be a dict of NetworkConfig overrides, got {self.network!r}")
+        self.network_config()  # raises on unknown or invalid overrides
+        if not (self.device in ("auto", "cpu", "cuda") or str(self.device).startswith("cuda:")):
+            raise TrainingError(f"BCConfig.device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
+
+    def network_config(self) -> NetworkConfig:
+        """The architecture to train: the variant with the ``network`` overrides applied."""
+        unknown = sorted(set(self.network) - set(NetworkConfig.__dataclass_fields__))
+        if unknown:
+            raise TrainingError(f"BCConfig.network: unknown NetworkConfig fields {unknown}")
+        try:
+            return variant_config(self.variant, **self.network)
+        except PolicyError as err:
+            raise TrainingError(f"BCConfig.network: {err}") from err
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "BCConfig":
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise TrainingError(f"unknown BCConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+
+@dataclass
+class BCResult:
+    """What `train_bc` did: files written, epochs run now, the best epoch and the last losses."""
+
+    out_dir: Path
+    policy_path: Path
+    curve_path: Path
+    state_path: Path
+    epochs_run: int
+    epochs_done: int
+    best_epoch: int
+    best_val_loss: float
+    final_train_loss: float
+    final_val_loss: float
+    seconds: float
+
+
+# ------------------------------------------------------------------ loss
+def masked_bc_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                   speed_weight: float = 0.05) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(loss, steer_mse, speed_mse)`` over the steps where ``mask`` is True.
+
+    Args:
+        pred, target: ``(E, T, 2)`` = (steer [rad], speed [m/s]).
+        mask: ``(E, T)`` bool, True on real steps; padded steps do not count at all.
+        speed_weight: loss = ``speed_weight · speed_mse + steer_mse``.
+    """
+    m = mask.to(pred.dtype)
+    n = m.sum().clamp(min=1.0)
+    se = (pred - target).square() * m[..., None]
+    steer_mse, speed_mse = se[..., 0].sum() / n, se[..., 1].sum() / n
+    return speed_weight * speed_mse + steer_mse, steer_mse, speed_mse
+
+
+def _as_arrays(data: Any, drop_collisions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if isinstance(data, tuple) and len(data) == 3:
+        return tuple(np.asarray(a) for a in data)  # type: ignore[return-value]
+    ds = data if isinstance(data, DemonstrationDataset) else DemonstrationDataset(data)
+    return ds.as_padded_arrays(drop_collisions=drop_collisions)
+
+
+def _batches(n: int, batch_size: int, order: np.ndarray | None = None):
+    order = np.arange(n) if order is None else order
+    for lo in range(0, n, batch_size):
+        yield order[lo:lo + batch_size]
+
+
+def _to_device(arrays: tuple[torch.Tensor, ...], idx: np.ndarray, device: torch.device):
+    """One batch on ``device``, cut to its longest episode (shorter batches run fewer GRU steps)."""
+    x, y, m = (a[torch.from_numpy(idx)] for a in arrays)
+    t = int(m.sum(dim=1).max())
+    return tuple(a[:, :t].to(device) for a in (x, y, m))
+
+
+@torch.no_grad()
+def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, batch_size: int = 64,
+                     device: str | torch.device | None = None) -> dict[str, float]:
+    """Masked BC loss of ``net`` (eval mode: no speed masking) on a dataset, its path, or arrays.
+
+    Args:
+        net: the network; left in the mode it was in.
+        data: a `DemonstrationDataset`, its folder, or ``(inputs, targets, mask)`` as from
+            `DemonstrationDataset.as_padded_arrays` (collided episodes dropped).
+        speed_weight: as in `masked_bc_loss`.
+        batch_size: episodes per forward pass.
+        device: where to run (default: the network's device).
+
+    Returns ``{"loss", "steer_mse", "speed_mse", "steps"}``, means over all real steps.
+    """
+    inputs, targets, mask = _as_arrays(data)
+    arrays = tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in (inputs, targets, mask))
+    device = torch.device(device) if device is not None else next(net.parameters()).device
+    was_training = net.training
+    net.eval()
+    try:
+        sums = _run_epoch(net, arrays, np.arange(len(inputs)), batch_size, device, speed_weight)
+    finally:
+        net.train(was_training)
+    return {**sums, "steps": int(mask.sum())}
+
+
+def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
+               device: torch.device, speed_weight: float, optimizer: torch.optim.Optimizer | None = None,
+               grad_clip: float | None = None) -> dict[str, float]:
+    """One pass over the episodes ``order``; trains when ``optimizer`` is given.
+
+    Returns step-weighted mean losses over the pass (for training: as the weights moved).
+    """
+    steer_sum = speed_sum = 0.0
+    steps = 0
+    for idx in _batches(len(order), batch_size, order):
+        x, y, m = _to_device(arrays, idx, device)
+        with torch.set_grad_enabled(optimizer is not None):
+            pred, _ = net(x)
+            loss, steer, speed = masked_bc_loss(pred, y, m, speed_weight)
+        if optimizer is not None:
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+            optimizer.step()
+        n = int(m.sum())
+        steer_sum += float(steer.detach()) * n
+        speed_sum += float(speed.detach()) * n
+        steps += n
+    if steps == 0:
+        return {"loss": math.nan, "steer_mse": math.nan, "speed_mse": math.nan}
+    steer_mse, speed_mse = steer_sum / steps, speed_sum / steps
+    return {"loss": speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
+
+
+# ------------------------------------------------------------------ training
+def _resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise TrainingError(f"BCConfig.device={name!r} but CUDA is not available; use 'cpu' or 'auto'")
+    return torch.device(name)
+
+
+def _epoch_seed(seed: int, epoch: int) -> int:
+    return int(np.random.SeedSequence([seed, epoch]).generate_state(1, dtype=np.uint64)[0] >> 1)
+
+
+def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Training and validation episode rows: a seeded shuffle, ``round(val_fraction·n)`` (≥ 1 if > 0) held out."""
+    n_val = 0 if val_fraction == 0 else max(1, round(val_fraction * n))
+    if n - n_val < 1:
+        raise TrainingError(f"{n} episodes leave none for training with val_fraction={val_fraction}")
+    perm = np.random.default_rng([seed, 0x5B1]).permutation(n)
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def _dataset_identity(ds: DemonstrationDataset, kept: list[int], val_rows: np.ndarray) -> dict[str, Any]:
+    ids = [e["scenario_id"] for e in ds.outcomes()]
+    return {"path": str(ds.path.resolve()), "fingerprint": ds.index.get("fingerprint"),
+            "scenario_set": ds.config.get("scenario_set"), "expert": ds.config.get("expert"),
+            "complete": ds.complete, "n_episodes": len(ds), "n_kept": len(kept),
+            "val_scenarios": [ids[kept[i]] for i in val_rows]}
+
+
+def _run_doc(config: BCConfig, dataset: dict[str, Any]) -> dict[str, Any]:
+    from f1tenth_h2h import __version__
+
+    return {"bc_config": config.to_dict(), "network": config.network_config().to_dict(), "dataset": dataset,
+            "package_version": __version__, "torch_version": str(torch.__version__)}
+
+
+def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None:
+    """Refuse to resume a run of another config or dataset, naming what differs."""
+    diff = config_differences(old.get("bc_config", {}), new["bc_config"], RESUMABLE_CHANGES)
+    if old.get("network") != new["network"]:
+        diff.append("network config")
+    old_ds, new_ds = old.get("dataset", {}), new["dataset"]
+    for k in ("fingerprint", "n_episodes", "n_kept", "val_scenarios"):
+        if old_ds.get(k) != new_ds[k]:
+            shown = "differs" if k == "val_scenarios" else f"{old_ds.get(k)!r} there vs {new_ds[k]!r} now"
+            diff.append(f"dataset {k}: {shown}")
+    if diff:
+        raise TrainingError(f"{out} holds a BC run with another config ({'; '.join(diff)}); "
+                            "use a new out_dir or delete the old one")
+
+
+def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:
+    def write(f) -> None:
+        w = csv.writer(f)
+        w.writerow(CURVE_COLUMNS)
+        for r in rows:
+            w.writerow([r["epoch"], *(repr(float(r[c])) for c in CURVE_COLUMNS[1:])])
+
+    atomic_write(path, write, mode="w")
+
+
+def _save_state(path: Path, doc: dict[str, Any]) -> None:
+    buffer = io.BytesIO()
+    torch.save(doc, buffer)
+    atomic_write(path, lambda f: f.write(buffer.getvalue()))
+
+
+def _load_state(path: Path, device: torch.device) -> dict[str, Any]:
+    try:
+        doc = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:
+        raise TrainingError(f"{path}: unreadable BC training state ({type(err).__name__}: {err}); "
+                            "delete it to start over") from err
+    if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT or doc.get("version") != STATE_VERSION:
+        raise TrainingError(f"{path} is not a BC training state ({STATE_FORMAT} v{STATE_VERSION})")
+    return doc
+
+
+def _tensorboard(path: Path, purge_step: int):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is optional
+        return None
+    return SummaryWriter(str(path), purge_step=purge_step)
+
+
+def epoch_lr(config: BCConfig, epoch: int) -> float:
+    """The learning rate of ``epoch`` (1-based): constant, or the cosine from ``lr`` to ``lr_final``."""
+    if config.lr_final is None or config.epochs == 1:
+        return float(config.lr)
+    t = (epoch - 1) / (config.epochs - 1)
+    return float(config.lr_final + 0.5 * (config.lr - config.lr_final) * (1.0 + math.cos(math.pi * t)))
+
+
+def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | os.PathLike,
+             config: BCConfig | None = None, progress: bool = True) -> BCResult:
+    """Train an End2Race network on demonstrations by behaviour cloning; resumable.
+
+    Args:
+        dataset: a `DemonstrationDataset` or its folder; collided episodes are dropped
+            unless ``config.drop_collisions`` is False.
+        out_dir: run folder (see the module docstring). If it holds a run, training
+            continues after its last saved epoch; a run of another config or dataset
+            raises `TrainingError` (raising ``epochs`` to train longer is allowed).
+        config: the settings (default `BCConfig()`, the paper's).
+        progress: show a tqdm bar over epochs with the train/val loss.
+    """
+    from tqdm.auto import tqdm
+
+    t_start = time.perf_counter()
+    config = config or BCConfig()
+    if not isinstance(config, BCConfig):
+        raise TrainingError(f"config must be a BCConfig, got {type(config).__name__}")
+    try:
+        ds = dataset if isinstance(dataset, DemonstrationDataset) else DemonstrationDataset(dataset)
+    except DatasetError as err:
+        raise TrainingError(f"cannot train BC: {err}") from err
+    net_cfg = config.network_config()
+    if int(ds.config["n_beams"]) != net_cfg.n_beams:
+        raise TrainingError(f"{ds.path} has {ds.config['n_beams']} beams per scan but the network expects "
+                            f"{net_cfg.n_beams}; collect with beam_stride={1440 // net_cfg.n_beams} "
+                            f"or set BCConfig.network={{'n_beams': {ds.config['n_beams']}}}")
+    kept = ds.kept(config.drop_collisions)
+    if not kept:
+        raise TrainingError(f"{ds.path}: no episodes to train on ({len(ds)} recorded, "
+                            f"none kept with drop_collisions={config.drop_collisions})")
+    train_rows, val_rows = split_episodes(len(kept), config.val_fraction, config.seed)
+    run = _run_doc(config, _dataset_identity(ds, kept, val_rows))
+
+    out = Path(out_dir)
+    state_path, curve_path, policy_path = out / "last.pt", out / "curve.csv", out / "policy.ckpt"
+    device = _resolve_device(config.device)
+    old_threads = torch.get_num_threads()
+    if config.num_threads is not None:
+        torch.set_num_threads(config.num_threads)
+    try:
+        state = None
+        if state_path.exists():
+            state = _load_state(state_path, device)
+            _check_same_run(out, json.loads(state["run"]), run)
+        elif (out / "config.json").exists():  # started, but no epoch saved yet
+            _check_same_run(out, json.loads((out / "config.json").read_text()), run)
+        write_json(out / "config.json", run)
+
+        torch.manual_seed(config.seed)
+        net = End2RaceNet(net_cfg).to(device)
+        optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+        curve: list[dict[str, float]] = []
+        best = {"epoch": 0, "loss": math.inf, "weights": None}
+        if state is not None:
+            net.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
+            best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]),
+                    "weights": state["best_model"] or None}
+            _write_curve(curve_path, curve)  # drop rows of epochs lost since the last save
+        start = int(state["epoch"]) if state is not None else 0
+
+        inputs, targets, mask = ds.as_padded_arrays(drop_collisions=config.drop_collisions)
+        arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
+        writer = _tensorboard(out / "tb", purge_step=start + 1)
+        bar = tqdm(total=config.epochs, initial=min(start, config.epochs), desc="BC", unit="epoch",
+                   disable=not progress)
+        saved_epoch = start
+        try:
+            for epoch in range(start + 1, config.epochs + 1):
+                t0 = time.perf_counter()
+                torch.manual_seed(_epoch_seed(config.seed, epoch))
+                order = train_rows[np.random.default_rng([config.seed, epoch]).permutation(len(train_rows))]
+                for group in optimizer.param_groups:
+                    group["lr"] = epoch_lr(config, epoch)
+                net.train()
+                tr = _run_epoch(net, arrays, order, config.batch_size, device, config.speed_weight,
+                                optimizer, config.grad_clip)
+                net.eval()
+                va = _run_epoch(net, arrays, val_rows, config.batch_size, device, config.speed_weight)
+                row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
+                       "train_steer_mse": tr["steer_mse"], "train_speed_mse": tr["speed_mse"],
+                       "val_steer_mse": va["steer_mse"], "val_speed_mse": va["speed_mse"],
+                       "lr": epoch_lr(config, epoch), "seconds": time.perf_counter() - t0}
+                curve.append(row)
+                score = va["loss"] if len(val_rows) else tr["loss"]
+                if score < best["loss"]:
+                    best = {"epoch": epoch, "loss": score,
+                            "weights": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}}
+                _write_curve(curve_path, curve)
+                if writer is not None:
+                    for k in CURVE_COLUMNS[1:]:
+                        writer.add_scalar(f"bc/{k}", row[k], epoch)
+                    writer.flush()
+                bar.update(1)
+                bar.set_postfix(train=f"{tr['loss']:.4g}", val=f"{va['loss']:.4g}", best=best["epoch"])
+                if epoch % config.checkpoint_every == 0 or epoch == config.epochs:
+                    _checkpoint(out, net, optimizer, epoch, curve, best, run, config)
+                    saved_epoch = epoch
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
+        if not policy_path.exists() and best["weights"] is not None:  # e.g. epochs not raised on a finished run
+            _checkpoint(out, net, optimizer, saved_epoch, curve, best, run, config)
+    finally:
+        torch.set_num_threads(old_threads)
+    last = curve[-1] if curve else {"train_loss": math.nan, "val_loss": math.nan}
+    return BCResult(out_dir=out, policy_path=policy_path, curve_path=curve_path, state_path=state_path,
+                    epochs_run=max(0, config.epochs - start), epochs_done=len(curve), best_epoch=best["epoch"],
+                    best_val_loss=best["loss"], final_train_loss=last["train_loss"],
+                    final_val_loss=last["val_loss"], seconds=time.perf_counter() - t_start)
+
+
+def _checkpoint(out: Path, net: End2RaceNet, optimizer: torch.optim.Optimizer, epoch: int,
+                curve: list[dict[str, float]], best: dict[str, Any], run: dict[str, Any], config: BCConfig) -> None:
+    """Write policy.ckpt (best weights so far), then last.pt: both describe the same epoch."""
+    if best["weights"] is not None:
+        best_net = End2RaceNet(net.config)
+        best_net.load_state_dict(best["weights"])
+        best_row = next(r for r in curve if r["epoch"] == best["epoch"])
+        save_policy(out / "policy.ckpt", best_net, info={
+            "stage": "bc", "epoch": best["epoch"], "val_loss": best_row["val_loss"],
+            "train_loss": best_row["train_loss"], "epochs_trained": epoch, "seed": config.seed,
+            "bc_config": run["bc_config"], "dataset": {k: v for k, v in run["dataset"].items() if k != "val_scenarios"},
+            "package_version": run["package_version"], "torch_version": run["torch_version"],
+        })
+    _save_state(out / "last.pt", {
+        "format": STATE_FORMAT, "version": STATE_VERSION, "epoch": epoch, "run": json.dumps(run),
+        "model": {k: v.detach().cpu() for k, v in net.state_dict().items()}, "optimizer": optimizer.state_dict(),
+        "best_epoch": best["epoch"], "best_loss": best["loss"], "best_model": best["weights"] or {},
+        "curve": [[r[c] for c in CURVE_COLUMNS] for r in curve],
+    })

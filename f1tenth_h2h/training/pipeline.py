@@ -1,0 +1,341 @@
+"""The End2Race pipeline as named stages over one run folder, with presets.
+
+``demos → bc → ablation → ppo → evaluate``: expert demonstrations on the Austin grid,
+behaviour cloning of the GRU policy, the BC ablation variants, RecurrentPPO fine-tuning
+(GRU, and LSTM from the LSTM BC policy), then the paper's tables and figures. Every
+stage writes into its own sub-folder and resumes there (each trainer and the report
+cache finished work), so rerunning the same command after an interruption, or with more
+stages, redoes nothing already done. A run folder::
+
+    pipeline.json     preset, versions, and per-stage wall times (rewritten after each stage)
+    demos/            DemonstrationDataset (f1tenth_h2h.training.dataset)
+    bc/gru/           train_bc output (policy.ckpt, curve.csv, last.pt, tb/)
+    ablation/<v>/     the ablation variants' train_bc outputs (and a GRU row of their epoch
+                      count when that differs from the main BC run's)
+    ppo/<core>/       finetune_ppo output (policy.ckpt, curve.csv, last.zip, tb/)
+    report/           tables (.md/.csv/.json), figures, overtake.gif, results.md
+
+Presets: ``smoke`` (seconds: CI's end-to-end check), ``quick`` (a 2-core CPU in under an
+hour: every stage, smaller), ``paper`` (the paper's scale: 500 BC epochs, 500 PPO
+iterations over all 720 Austin scenarios, full 720/240-scenario evaluation grids).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from f1tenth_h2h.atomic import write_json
+from f1tenth_h2h.errors import TrainingError
+from f1tenth_h2h.evaluation.tables import NOVEL_TRACKS, PAPER_TRACKS
+from f1tenth_h2h.training.bc import BCConfig
+from f1tenth_h2h.training.ppo import PPOConfig
+
+STAGES = ("demos", "bc", "ablation", "ppo", "evaluate")
+
+ABLATION_LABELS = {"gru": "GRU (BC)", "no_norm": "No Norm.", "linear_norm": "Linear Norm.", "mlp": "MLP",
+                   "transformer": "Transformer", "lstm": "LSTM"}
+"""Ablation-table row label of each network variant (paper Table IV's names)."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything a pipeline run does, stage by stage.
+
+    Args:
+        name, description: shown in logs and results.md.
+        demo_set: scenario set the expert demonstrates on (paper: Austin's 720-grid).
+        demo_limit: seeded subset of it (0 = all).
+        bc: the GRU policy's BC settings.
+        ablation: variants trained like ``bc`` for the ablation table (``lstm`` is also
+            what the LSTM PPO run starts from).
+        ablation_epochs: BC epochs of the ablation variants (None = ``bc.epochs``); when it
+            differs, a GRU is trained at that count too, so the table compares like with like.
+        ppo: PPO settings of the GRU run; ``ppo_lstm``: of the LSTM run (None = skip it).
+        eval_limit: scenarios per track of the 720-grids (0 = all); ``unseen_limit``:
+            of the 240 Follow-the-Gap sets.
+        eval_tracks, unseen_tracks: tracks of Tables I-II and of Table III.
+        tables: which comparison tables to make.
+        baselines: extra agents evaluated beside Expert/BC/PPO (label -> spec).
+        trajectory_figures: Fig. 3-style figures drawn (PPO policy, Austin grid).
+        gif: save a GIF of one PPO overtake.
+    """
+
+    name: str
+    description: str
+    demo_set: str = "austin_grid_v1"
+    demo_limit: int = 0
+    bc: BCConfig = field(default_factory=BCConfig)
+    ablation: tuple[str, ...] = ("no_norm", "linear_norm", "mlp", "transformer", "lstm")
+    ablation_epochs: int | None = None
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    ppo_lstm: PPOConfig | None = field(default_factory=lambda: PPOConfig(variant="lstm"))
+    eval_limit: int = 0
+    unseen_limit: int = 0
+    eval_tracks: tuple[str, ...] = PAPER_TRACKS
+    unseen_tracks: tuple[str, ...] = NOVEL_TRACKS
+    tables: tuple[str, ...] = ("timed_trials", "head_to_head", "unseen_opponent")
+    baselines: dict = field(default_factory=lambda: {"Pure Pursuit": "pure_pursuit",
+                                                     "Follow-the-Gap": "follow_the_gap"})
+    trajectory_figures: int = 4
+    gif: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["bc"], d["ppo"] = self.bc.to_dict(), self.ppo.to_dict()
+        d["ppo_lstm"] = self.ppo_lstm.to_dict() if self.ppo_lstm else None
+        return d
+
+    def with_device(self, device: str) -> "Preset":
+        """The same preset training on ``device`` (``auto``, ``cpu``, ``cuda``)."""
+        return dataclasses.replace(
+            self, bc=dataclasses.replace(self.bc, device=device), ppo=dataclasses.replace(self.ppo, device=device),
+            ppo_lstm=dataclasses.replace(self.ppo_lstm, device=device) if self.ppo_lstm else None)
+
+
+PRESETS: dict[str, Preset] = {
+    "smoke": Preset(
+        name="smoke", description="a seconds-long end-to-end check of every stage (CI)",
+        demo_limit=6,
+        bc=BCConfig(epochs=2, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1),
+        ablation=("mlp",), ablation_epochs=1,
+        ppo=PPOConfig(n_envs=2, n_steps=48, iterations=1, n_epochs=1, align_episodes=False, snapshot_every=0),
+        ppo_lstm=PPOConfig(n_envs=2, n_steps=48, iterations=1, n_epochs=1, align_episodes=False, variant="lstm",
+                           snapshot_every=0),
+        eval_limit=2, unseen_limit=1, eval_tracks=("Austin",), unseen_tracks=("Hockenheim",),
+        tables=("head_to_head", "unseen_opponent"), baselines={"Pure Pursuit": "pure_pursuit"},
+        trajectory_figures=1, gif=False,
+    ),
+    "quick": Preset(
+        name="quick", description="every stage at laptop scale: a 2-core CPU in under an hour",
+        bc=BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
+        # the transformer costs ~10x the GRU per epoch on a CPU: paper preset only
+        ablation=("no_norm", "linear_norm", "mlp", "lstm"), ablation_epochs=8,
+        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=10, n_epochs=4, batch_size=2560, lr=1e-4,
+                      snapshot_every=0),
+        ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=3, n_epochs=4, batch_size=2560, lr=1e-4,
+                           variant="lstm", snapshot_every=0),
+        eval_limit=72, unseen_limit=24, trajectory_figures=4, gif=True,
+    ),
+    "paper": Preset(
+        name="paper", description="the paper's scale (GPU and many cores)",
+        bc=BCConfig(epochs=500, lr=1e-4, batch_size=32, checkpoint_every=10),
+        ppo=PPOConfig(iterations=500, snapshot_every=50),
+        ppo_lstm=PPOConfig(iterations=500, variant="lstm", snapshot_every=50),
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise TrainingError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+# ------------------------------------------------------------------ paths of a run
+@dataclass(frozen=True)
+class RunPaths:
+    """Where each stage of a run folder writes."""
+
+    root: Path
+
+    @property
+    def demos(self) -> Path:
+        return self.root / "demos"
+
+    def bc(self, variant: str = "gru") -> Path:
+        return self.root / "bc" / variant
+
+    def ablation(self, variant: str) -> Path:
+        return self.root / "ablation" / variant
+
+    def ppo(self, core: str = "gru") -> Path:
+        return self.root / "ppo" / core
+
+    @property
+    def report(self) -> Path:
+        return self.root / "report"
+
+    @property
+    def record(self) -> Path:
+        return self.root / "pipeline.json"
+
+
+def _learned(path: Path) -> tuple[str, dict]:
+    return ("learned", {"path": str(path)})
+
+
+# ------------------------------------------------------------------ stages
+def stage_demos(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True) -> dict[str, Any]:
+    """Record the lattice expert on the preset's scenario set (resumes finished shards)."""
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.training.dataset import DemonstrationDataset
+    from f1tenth_h2h.training.demonstrations import collect_demonstrations
+
+    scenarios = load_scenario_set(preset.demo_set)
+    if preset.demo_limit:
+        scenarios = scenarios.subset(preset.demo_limit, seed=0)
+    collect_demonstrations(scenarios, paths.demos, expert="lattice", workers=workers,
+                           chunk_size=min(40, len(scenarios)), progress=progress)
+    return DemonstrationDataset(paths.demos).summary()
+
+
+def _separate_gru_row(preset: Preset) -> bool:
+    return preset.ablation_epochs is not None and preset.ablation_epochs != preset.bc.epochs
+
+
+def ablation_variants(preset: Preset) -> list[str]:
+    """Variants the ablation stage trains (the LSTM too when the LSTM PPO run needs it)."""
+    variants = (["gru"] if _separate_gru_row(preset) else []) + [v for v in preset.ablation if v != "gru"]
+    if preset.ppo_lstm is not None and "lstm" not in variants:
+        variants.append("lstm")
+    return variants
+
+
+def ablation_checkpoint(preset: Preset, paths: RunPaths, variant: str) -> Path:
+    """The BC policy of ``variant`` in the ablation table (the main BC run for the GRU when it has
+    the same epoch count)."""
+    if variant == "gru" and not _separate_gru_row(preset):
+        return paths.bc("gru") / "policy.ckpt"
+    return paths.ablation(variant) / "policy.ckpt"
+
+
+def _bc_summary(r) -> dict[str, Any]:
+    return {"epochs": r.epochs_done, "best_epoch": r.best_epoch, "best_val_loss": r.best_val_loss,
+            "final_train_loss": r.final_train_loss, "seconds": r.seconds}
+
+
+def stage_bc(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any) -> dict[str, Any]:
+    """Behaviour cloning of the paper's GRU network."""
+    from f1tenth_h2h.training.bc import train_bc
+
+    return _bc_summary(train_bc(paths.demos, paths.bc("gru"), preset.bc, progress=progress))
+
+
+def stage_ablation(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any) -> dict[str, Any]:
+    """Behaviour cloning of each ablation variant (and of the LSTM the LSTM PPO run needs)."""
+    from f1tenth_h2h.training.bc import train_bc
+
+    out = {}
+    for v in ablation_variants(preset):
+        config = dataclasses.replace(preset.bc, variant=v, epochs=preset.ablation_epochs or preset.bc.epochs)
+        out[v] = _bc_summary(train_bc(paths.demos, paths.ablation(v), config, progress=progress))
+    return out
+
+
+def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any) -> dict[str, Any]:
+    """RecurrentPPO fine-tuning from the GRU BC policy (and the LSTM one)."""
+    from f1tenth_h2h.training.ppo import finetune_ppo
+
+    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru"), paths.bc("gru") / "policy.ckpt")}
+    if preset.ppo_lstm is not None:
+        runs["lstm"] = (dataclasses.replace(preset.ppo_lstm, variant="lstm"), ablation_checkpoint(preset, paths, "lstm"))
+    out = {}
+    for core, (config, start) in runs.items():
+        if not start.is_file():
+            raise TrainingError(f"PPO ({core}) starts from {start}, which does not exist; run the "
+                                f"{'bc' if core == 'gru' else 'ablation'} stage first")
+        r = finetune_ppo(start, paths.ppo(core), config, progress=progress)
+        out[core] = {"iterations": r.iterations, "timesteps": r.timesteps, "last": r.last}
+    return out
+
+
+def evaluation_agents(preset: Preset, paths: RunPaths) -> dict[str, Any]:
+    """Table label -> agent spec for the comparison tables: Expert, BC, PPO (GRU, LSTM), baselines."""
+    agents: dict[str, Any] = {"Expert": "lattice", "BC": _learned(paths.bc("gru") / "policy.ckpt"),
+                              "PPO": _learned(paths.ppo("gru") / "policy.ckpt")}
+    if preset.ppo_lstm is not None:
+        agents["PPO (LSTM)"] = _learned(paths.ppo("lstm") / "policy.ckpt")
+    agents.update(preset.baselines)
+    missing = [p for p in (paths.bc("gru") / "policy.ckpt", paths.ppo("gru") / "policy.ckpt") if not p.is_file()]
+    if missing:
+        raise TrainingError(f"the evaluate stage needs {', '.join(map(str, missing))}; run the bc and ppo stages first")
+    return agents
+
+
+def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True,
+                   backend: str | None = None, started: float | None = None) -> dict[str, Any]:
+    """The paper's tables and figures for the trained policies, into ``report/``."""
+    from f1tenth_h2h.evaluation import report
+    from f1tenth_h2h.evaluation.tables import track_scenarios
+
+    out = paths.report
+    common = dict(workers=workers, progress=progress, backend=backend)
+    agents = evaluation_agents(preset, paths)
+    tables = report.comparison_tables(agents, out, tracks=preset.eval_tracks, unseen_tracks=preset.unseen_tracks,
+                                      tables=preset.tables, limit=preset.eval_limit, **common)
+    tables = {k: v for k, v in tables.items() if k != "unseen_opponent" or preset.unseen_limit == preset.eval_limit}
+    if "unseen_opponent" in preset.tables and preset.unseen_limit != preset.eval_limit:
+        tables.update(report.comparison_tables(agents, out, tracks=(), unseen_tracks=preset.unseen_tracks,
+                                               tables=("unseen_opponent",), limit=preset.unseen_limit, **common))
+    variants = [v for v in ["gru", *preset.ablation] if ablation_checkpoint(preset, paths, v).is_file()]
+    ablation_track = preset.eval_tracks[0]
+    tables["ablation"] = report.ablation_table(
+        {ABLATION_LABELS.get(v, v): _learned(ablation_checkpoint(preset, paths, v)) for v in variants}, out,
+        track=ablation_track, limit=preset.eval_limit, paper_keys={ABLATION_LABELS.get(v, v): v for v in variants},
+        **common)
+    figures: dict[str, Any] = {"Training curves (paper Fig. 5)": report.plot_training_curves(
+        {"BC gru": paths.bc("gru") / "curve.csv",
+         **{f"BC {v} (ablation)": paths.ablation(v) / "curve.csv" for v in ablation_variants(preset)}},
+        {f"PPO {c}": paths.ppo(c) / "curve.csv" for c in ("gru", "lstm") if (paths.ppo(c) / "curve.csv").is_file()},
+        out / "training_curves.png")}
+    grid, _ = track_scenarios(ablation_track, "grid")
+    hardest = [sc for sc in grid if sc.r_opp == "center" and abs(sc.alpha_opp - 0.8) < 1e-9]
+    for i, fig in enumerate(report.trajectory_figures(agents["PPO"], hardest[: preset.trajectory_figures],
+                                                      out / "trajectories")):
+        figures[f"PPO trajectory {i + 1} (paper Fig. 3 style)"] = fig
+    if preset.gif:
+        figures["One PPO overtake (GIF)"] = report.overtake_gif(agents["PPO"], hardest, out / "overtake.gif")
+    wall = time.time() - started if started else None
+    notes = (f"Preset `{preset.name}`: {preset.description}. Head-to-head grids: "
+             f"{preset.eval_limit or 720} scenarios per track; unseen opponent: {preset.unseen_limit or 240} per "
+             "track (seeded subsets, seed 0). Training on Austin only; the other tracks are novel.")
+    path = report.write_report(out, tables, figures=figures, notes=notes, wall_s=wall)
+    return {"results": str(path), "tables": {k: str(t.paths["md"]) for k, t in tables.items()}}
+
+
+STAGE_FUNCTIONS: dict[str, Callable[..., dict[str, Any]]] = {
+    "demos": stage_demos, "bc": stage_bc, "ablation": stage_ablation, "ppo": stage_ppo, "evaluate": stage_evaluate,
+}
+
+
+def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[str] = STAGES,
+                 workers: int = 2, device: str = "auto", backend: str | None = None,
+                 progress: bool = True) -> dict[str, Any]:
+    """Run ``stages`` (in pipeline order) of ``preset`` in ``out_dir``; returns the run record.
+
+    Each stage resumes what an earlier, interrupted run left; ``pipeline.json`` records the
+    preset, versions and each stage's wall time and summary.
+    """
+    import f1tenth_h2h
+
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    preset = preset.with_device(device)
+    unknown = [s for s in stages if s not in STAGES]
+    if unknown:
+        raise TrainingError(f"unknown stage(s) {unknown}; stages are {', '.join(STAGES)}")
+    paths = RunPaths(Path(out_dir))
+    paths.root.mkdir(parents=True, exist_ok=True)
+    record = json.loads(paths.record.read_text()) if paths.record.is_file() else {}
+    if record.get("preset", {}).get("name", preset.name) != preset.name:
+        raise TrainingError(f"{paths.root} holds a run of preset {record['preset']['name']!r}, not {preset.name!r}; "
+                            "use another --out folder")
+    record.update(preset=preset.to_dict(), package=f1tenth_h2h.__version__, python=platform.python_version())
+    record.setdefault("stages", {})
+    started = time.time()
+    for stage in [s for s in STAGES if s in stages]:
+        t0 = time.time()
+        kwargs: dict[str, Any] = dict(workers=workers, progress=progress)
+        if stage == "evaluate":
+            kwargs.update(backend=backend, started=started)
+        summary = STAGE_FUNCTIONS[stage](preset, paths, **kwargs)
+        record["stages"][stage] = {"seconds": round(time.time() - t0, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                                   "summary": summary}
+        write_json(paths.record, record)
+        if progress:
+            print(f"[end2race] stage {stage} done in {time.time() - t0:.0f} s", flush=True)
+    return record

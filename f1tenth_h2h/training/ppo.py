@@ -1,0 +1,480 @@
+"""PPO fine-tuning of a BC End2Race policy (paper §III-E) with sb3-contrib ``RecurrentPPO``.
+
+Each iteration every world drives one trajectory of its scenario (``n_steps`` = the
+8 s scenario at 40 Hz; ``n_envs`` = all scenarios of the set, the paper's 720 on
+Austin), and one PPO update follows. With ``align_episodes`` a world whose episode
+ended early (collision) starts a filler episode so the batch keeps its size; at the
+next iteration every world starts fresh again, so each iteration measures exactly one
+episode per world, the paper's training curve (Fig. 4b). Scenarios are cycled: every
+reset takes the next ones, so with ``n_envs`` = the set size each iteration covers the
+whole set; with fewer worlds successive iterations walk through it (an iteration that
+restarts worlds early skips a block of ``n_envs``).
+
+Output folder (``out_dir``):
+
+* ``run.json``     the config and the BC checkpoint it started from (resuming checks it)
+* ``curve.csv``    one row per iteration (`CURVE_COLUMNS`), rewritten atomically
+* ``last.zip``     the SB3 model after the last finished iteration (resume point)
+* ``policy.ckpt``  the fine-tuned actor as an End2Race checkpoint (`save_policy`), at the end
+* ``snapshots/iter_NNNN.ckpt`` every ``snapshot_every`` iterations; ``tb/`` TensorBoard
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from f1tenth_h2h.atomic import atomic_write, write_json
+from f1tenth_h2h.envs.rewards import RewardConfig
+from f1tenth_h2h.errors import PolicyError, TrainingError
+from f1tenth_h2h.training.resume import config_differences
+
+_REWARD = RewardConfig()
+RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads")
+"""Config fields that may differ when a run is resumed."""
+
+CURVE_COLUMNS = (
+    "iteration", "timesteps", "episodes", "safety_pct", "overtake_pct", "follow_pct", "collision_pct",
+    "opponent_fault_pct", "mean_episode_reward", "mean_speed", "mean_progress", "extra_episodes",
+    "steer_std", "speed_std", "approx_kl", "clip_fraction", "policy_loss", "value_loss",
+    "explained_variance", "rollout_seconds", "train_seconds", "seconds",
+)
+"""``curve.csv`` columns. Percentages are over ``episodes`` (one per world per iteration
+with ``align_episodes``; every episode that ended in the iteration otherwise);
+``extra_episodes`` counts filler episodes that ended too (not in the percentages);
+``seconds`` is the iteration's wall time."""
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO fine-tuning settings (defaults: the paper's).
+
+    Args:
+        track: training track.
+        scenarios: scenario-set name or JSON path; its scenarios on ``track`` are used.
+        n_envs: parallel worlds; ``None`` = one per scenario (paper: 720).
+        n_steps: steps per world per iteration (320 = one 8 s scenario at 40 Hz).
+        iterations: PPO iterations (rollout + update); the paper's "500 epochs".
+        lr, clip_range, gamma, gae_lambda, n_epochs, ent_coef, vf_coef, max_grad_norm,
+            target_kl: as in SB3 PPO.
+        batch_size: minibatch size in steps; ``None`` = the whole rollout in one batch.
+        action_std: initial Gaussian std (steer rad, speed m/s); learnable.
+        critic: ``"shared"`` (value head on the detached actor GRU) or ``"separate"``.
+        align_episodes: restart every world at each iteration (needs ``n_steps`` to cover
+            the scenario duration).
+        variant: if set, the BC checkpoint must be this End2Race variant (e.g. ``"gru"``).
+        reward_progress, reward_collision, reward_time: the env's `RewardConfig`.
+        device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
+        seed: seeds the model, the scenario noise and the env.
+        snapshot_every: also save an End2Race checkpoint every this many iterations (0 = never).
+        torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
+    """
+
+    track: str = "Austin"
+    scenarios: str = "austin_grid_v1"
+    n_envs: int | None = None
+    n_steps: int = 320
+    iterations: int = 500
+    lr: float = 1e-5
+    clip_range: float = 0.2
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    n_epochs: int = 10
+    batch_size: int | None = None
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    action_std: tuple[float, float] = (0.05, 0.5)
+    critic: str = "shared"
+    align_episodes: bool = True
+    variant: str | None = None
+    reward_progress: float = _REWARD.progress
+    reward_collision: float = _REWARD.collision
+    reward_time: float = _REWARD.time
+    device: str = "auto"
+    seed: int = 0
+    snapshot_every: int = 50
+    torch_threads: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "action_std", tuple(float(s) for s in self.action_std))
+        for name in ("n_steps", "iterations", "n_epochs"):
+            _check_int(name, getattr(self, name), 1)
+        for name in ("n_envs", "batch_size", "torch_threads"):
+            if getattr(self, name) is not None:
+                _check_int(name, getattr(self, name), 1)
+        _check_int("snapshot_every", self.snapshot_every, 0)
+        _check_int("seed", self.seed, 0)
+        for name in ("lr", "clip_range", "max_grad_norm"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise TrainingError(f"PPOConfig.{name} must be a positive number, got {getattr(self, name)!r}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise TrainingError(f"PPOConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if len(self.action_std) != 2 or not all(math.isfinite(s) and s > 0 for s in self.action_std):
+            raise TrainingError(f"PPOConfig.action_std must be two positive numbers, got {self.action_std!r}")
+        if self.critic not in ("shared", "separate"):
+            raise TrainingError(f"PPOConfig.critic must be 'shared' or 'separate', got {self.critic!r}")
+        if self.device != "auto" and not self.device.startswith(("cpu", "cuda")):
+            raise TrainingError(f"PPOConfig.device must be 'auto', 'cpu' or 'cuda[:i]', got {self.device!r}")
+
+    def reward(self) -> RewardConfig:
+        return RewardConfig(progress=self.reward_progress, collision=self.reward_collision, time=self.reward_time)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["action_std"] = list(self.action_std)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "PPOConfig":
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise TrainingError(f"unknown PPOConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise TrainingError(f"PPOConfig.{name} must be an integer >= {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PPOResult:
+    """What `finetune_ppo` left in ``out_dir``."""
+
+    out_dir: Path
+    policy_path: Path  # policy.ckpt (End2Race checkpoint)
+    model_path: Path  # last.zip (SB3 RecurrentPPO model)
+    curve_path: Path  # curve.csv
+    iterations: int  # iterations done in total
+    iterations_this_run: int
+    timesteps: int
+    last: dict[str, float]  # the last curve row
+
+
+# --------------------------------------------------------------------------- statistics
+class _IterationStats:
+    """Episode bookkeeping over one rollout, from the VecEnv's final ``infos``."""
+
+    def __init__(self, n_envs: int, align: bool) -> None:
+        self.n_envs, self.align = n_envs, align
+        self.returns = np.zeros(n_envs)
+        self.begin()
+
+    def begin(self, fresh: bool = False) -> None:
+        if fresh:
+            self.returns[:] = 0.0
+        self.episodes: list[tuple[dict, float]] = []
+        self.extra = 0
+        self.seen = np.zeros(self.n_envs, dtype=bool)
+        self.actions: list[np.ndarray] = []
+
+    def step(self, rewards: np.ndarray, dones: np.ndarray, infos: list[dict], actions: np.ndarray) -> None:
+        self.returns += rewards
+        self.actions.append(np.asarray(actions, dtype=np.float64).reshape(-1, 2))
+        for i in np.flatnonzero(dones):
+            if self.align and self.seen[i]:
+                self.extra += 1
+            else:
+                self.episodes.append((infos[i], float(self.returns[i])))
+            self.seen[i] = True
+            self.returns[i] = 0.0
+
+    def summary(self) -> dict[str, float]:
+        n = len(self.episodes)
+        infos = [info for info, _ in self.episodes]
+
+        def pct(pred) -> float:
+            return 100.0 * sum(bool(pred(o)) for o in infos) / n if n else math.nan
+
+        def mean(values) -> float:
+            values = list(values)
+            return float(np.mean(values)) if values else math.nan
+
+        acts = np.concatenate(self.actions) if self.actions else np.zeros((0, 2))
+        return {
+            "episodes": n,
+            "safety_pct": pct(lambda o: not o.get("collision", False)),
+            "overtake_pct": pct(lambda o: o.get("outcome") == "overtake"),
+            "follow_pct": pct(lambda o: o.get("outcome") == "follow"),
+            "collision_pct": pct(lambda o: o.get("collision", False)),
+            "opponent_fault_pct": pct(lambda o: o.get("outcome") == "opponent_fault"),
+            "mean_episode_reward": mean(r for _, r in self.episodes),
+            "mean_speed": mean(o.get("mean_speed", math.nan) for o in infos),
+            "mean_progress": mean(o.get("progress", math.nan) for o in infos),
+            "extra_episodes": self.extra,
+            "steer_std": float(acts[:, 0].std()) if len(acts) else math.nan,
+            "speed_std": float(acts[:, 1].std()) if len(acts) else math.nan,
+        }
+
+
+def _callback(stats: _IterationStats, clock: dict[str, float]):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Collect(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            clock["rollout_start"] = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            loc = self.locals  # called before SB3 adds the time-out bootstrap to ``rewards``
+            stats.step(loc["rewards"], loc["dones"], loc["infos"], loc["clipped_actions"])
+            return True
+
+        def _on_rollout_end(self) -> None:
+            clock["rollout_end"] = time.perf_counter()
+
+    return _Collect()
+
+
+# --------------------------------------------------------------------------- files
+def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:
+    def write(f) -> None:
+        w = csv.writer(f)
+        w.writerow(CURVE_COLUMNS)
+        for r in rows:
+            w.writerow([r[c] if isinstance(r[c], int) else repr(float(r[c])) for c in CURVE_COLUMNS])
+
+    atomic_write(path, write, mode="w")
+
+
+def read_curve(path: str | os.PathLike) -> list[dict[str, float]]:
+    """The rows of a PPO ``curve.csv`` (ints for counts, floats elsewhere)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    ints = {"iteration", "timesteps", "episodes", "extra_episodes"}
+    return [{k: (int(v) if k in ints else float(v)) for k, v in r.items()} for r in rows]
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _run_doc(config: PPOConfig, bc_path: Path, network: dict[str, Any], n_envs: int) -> dict[str, Any]:
+    from f1tenth_h2h import __version__
+    import sb3_contrib
+    import stable_baselines3
+    import torch
+
+    return {"ppo_config": config.to_dict(), "n_envs": n_envs, "network": network,
+            "bc_checkpoint": str(bc_path), "bc_sha256": _sha256(bc_path),
+            # str(): torch.__version__ is a TorchVersion, which weights_only loading refuses
+            "versions": {"f1tenth_h2h": str(__version__), "torch": str(torch.__version__),
+                         "stable_baselines3": str(stable_baselines3.__version__),
+                         "sb3_contrib": str(sb3_contrib.__version__)}}
+
+
+def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None:
+    """Refuse to resume a run of another config or BC checkpoint, naming what differs."""
+    diff = config_differences(old.get("ppo_config", {}), new["ppo_config"], RESUMABLE_CHANGES)
+    if old.get("bc_sha256") != new["bc_sha256"]:
+        diff.append(f"bc checkpoint: {old.get('bc_checkpoint')!r} there vs {new['bc_checkpoint']!r} now "
+                    "(contents differ)")
+    if old.get("network") != new["network"]:
+        diff.append("network config")
+    if diff:
+        raise TrainingError(f"{out} holds a PPO run with other settings ({'; '.join(diff)}); "
+                            "use a new out_dir, or the same settings to resume")
+
+
+# --------------------------------------------------------------------------- setup
+def _device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise TrainingError(f"PPOConfig.device={name!r} but CUDA is not available; use 'cpu' or 'auto'")
+    return name
+
+
+def _scenarios(config: PPOConfig, track) -> list:
+    from f1tenth_h2h.scenarios import load_scenario_set
+
+    sset = load_scenario_set(config.scenarios)
+    if track.name not in sset.tracks:
+        raise TrainingError(f"scenario set {config.scenarios!r} has no scenarios on track {track.name!r} "
+                            f"(it has {sset.tracks})")
+    sset = sset.filter(track=track.name)
+    sset.check_track_lengths({track.name: track.length})
+    return list(sset)
+
+
+def _logger(out: Path):
+    from stable_baselines3.common.logger import configure
+
+    try:
+        import torch.utils.tensorboard  # noqa: F401  (optional)
+        formats = ["tensorboard"]
+    except ImportError:
+        formats = []
+    return configure(str(out / "tb") if formats else None, formats)
+
+
+def _load_bc(path: Path, variant: str | None):
+    from f1tenth_h2h.policies.checkpoint import load_policy
+
+    try:
+        return load_policy(path, expect=variant)
+    except PolicyError as err:
+        raise TrainingError(f"BC checkpoint cannot start this PPO run: {err}") from err
+
+
+# --------------------------------------------------------------------------- main
+def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
+                 config: PPOConfig | None = None, progress: bool = True) -> PPOResult:
+    """Fine-tune the BC policy in ``bc_checkpoint`` with RecurrentPPO; resumable.
+
+    Rerunning with the same ``out_dir`` and config continues after the last finished
+    iteration (``iterations`` may be raised); another config or BC checkpoint raises
+    `TrainingError` naming the fields. Writes the files listed in the module docstring.
+    """
+    import torch
+    from sb3_contrib import RecurrentPPO
+    from tqdm.auto import tqdm
+
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+    from f1tenth_h2h.policies.sb3_policy import recurrent_ppo_from_network
+    from f1tenth_h2h.track.lookup import load_track
+    from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
+
+    config = config or PPOConfig()
+    if config.torch_threads is not None:
+        torch.set_num_threads(config.torch_threads)
+    bc_path = Path(bc_checkpoint)
+    out = Path(out_dir)
+    net, bc_info = _load_bc(bc_path, config.variant)
+    device = _device(config.device)
+    track = load_track(config.track)
+    scenarios = _scenarios(config, track)
+    n_envs = config.n_envs or len(scenarios)
+    run = _run_doc(config, bc_path, net.config.to_dict(), n_envs)
+    run_path, curve_path, model_path = out / "run.json", out / "curve.csv", out / "last.zip"
+
+    steps_per_iter = n_envs * config.n_steps
+    done = 0
+    if model_path.exists():
+        if not run_path.is_file():
+            raise TrainingError(f"{out} has last.zip but no run.json; it is not a PPO run folder of this package")
+        _check_same_run(out, json.loads(run_path.read_text()), run)
+    out.mkdir(parents=True, exist_ok=True)
+
+    reward = config.reward()
+    env_seed = config.seed
+    if model_path.exists():
+        model = RecurrentPPO.load(str(model_path), device=device)
+        done = model.num_timesteps // steps_per_iter
+        env_seed = config.seed + 1_000_003 * done  # fresh noise after a resume
+        shift = (done * n_envs) % len(scenarios)  # go on in the scenario cycle
+        scenarios = scenarios[shift:] + scenarios[:shift]
+    env = H2HVecEnv(track, n_envs, scenarios, reward=reward, seed=env_seed)
+    dt = env.worlds.config.control_dt
+    longest = max(int(round(sc.duration / dt)) for sc in scenarios)
+    if config.align_episodes and config.n_steps < longest:
+        raise TrainingError(f"align_episodes needs n_steps >= the longest scenario ({longest} steps at "
+                            f"{1 / dt:g} Hz); got n_steps={config.n_steps}. Raise n_steps or set align_episodes=False")
+
+    if done:
+        model.set_env(env)
+        model.set_random_seed(env_seed)
+    else:
+        write_json(run_path, run)
+        model = recurrent_ppo_from_network(
+            net, env, critic=config.critic, action_std=config.action_std,
+            learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
+            n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
+            clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
+            max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
+            seed=config.seed, device=device, verbose=0,
+        )
+    use_episode_spanning_buffer(model)  # sequences run across episode starts: no 4x padding after crashes
+    model.set_logger(_logger(out))
+    rows = [r for r in read_curve(curve_path) if r["iteration"] <= done]  # curve may be one row ahead
+
+    stats = _IterationStats(n_envs, config.align_episodes)
+    clock: dict[str, float] = {}
+    callback = _callback(stats, clock)
+    bar = tqdm(total=config.iterations, initial=min(done, config.iterations), desc="PPO", unit="it",
+               disable=not progress, dynamic_ncols=True)
+    start_done = done
+    try:
+        while done < config.iterations:
+            t0 = time.perf_counter()
+            fresh = model._last_obs is None
+            if config.align_episodes and not fresh and not np.all(model._last_episode_starts):
+                model._last_obs = env.reset()  # restart worlds that are mid-episode: one trajectory each
+                model._last_episode_starts = np.ones(n_envs, dtype=bool)
+                fresh = True
+            stats.begin(fresh=fresh)
+            model.learn(steps_per_iter, callback=callback, reset_num_timesteps=False, log_interval=None,
+                        progress_bar=False)
+            t1 = time.perf_counter()
+            done += 1
+            row = _row(done, model, stats, clock, t0, t1)
+            rows.append(row)
+            for k, v in row.items():
+                model.logger.record(f"h2h/{k}", v)
+            model.logger.dump(step=model.num_timesteps)
+            _write_curve(curve_path, rows)  # curve first: a crash before the model re-runs this iteration
+            atomic_write(model_path, lambda f: model.save(f))
+            if config.snapshot_every and done % config.snapshot_every == 0:
+                _save_actor(out / "snapshots" / f"iter_{done:04d}.ckpt", model, config, run, bc_info, done, row)
+            bar.update(1)
+            bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
+                            reward=f"{row['mean_episode_reward']:.2f}")
+    finally:
+        bar.close()
+        model.logger.close()
+
+    policy_path = out / "policy.ckpt"
+    _save_actor(policy_path, model, config, run, bc_info, done, rows[-1] if rows else {})
+    return PPOResult(out_dir=out, policy_path=policy_path, model_path=model_path, curve_path=curve_path,
+                     iterations=done, iterations_this_run=done - start_done, timesteps=int(model.num_timesteps),
+                     last=rows[-1] if rows else {})
+
+
+def _row(it: int, model, stats: _IterationStats, clock: dict[str, float], t0: float, t1: float) -> dict[str, float]:
+    train = model.logger.name_to_value
+    rollout_s = clock.get("rollout_end", t0) - clock.get("rollout_start", t0)
+    row: dict[str, Any] = {"iteration": it, "timesteps": int(model.num_timesteps)}
+    row.update(stats.summary())
+    row.update({
+        "approx_kl": float(train.get("train/approx_kl", math.nan)),
+        "clip_fraction": float(train.get("train/clip_fraction", math.nan)),
+        "policy_loss": float(train.get("train/policy_gradient_loss", math.nan)),
+        "value_loss": float(train.get("train/value_loss", math.nan)),
+        "explained_variance": float(train.get("train/explained_variance", math.nan)),
+        "rollout_seconds": rollout_s,
+        "train_seconds": (t1 - t0) - rollout_s,
+        "seconds": t1 - t0,
+    })
+    return row
+
+
+def _save_actor(path: Path, model, config: PPOConfig, run: dict[str, Any], bc_info: dict[str, Any],
+                iterations: int, row: dict[str, float]) -> Path:
+    """The actor as an End2Race checkpoint, so BC and PPO policies load the same way."""
+    from f1tenth_h2h.policies.checkpoint import save_policy
+    from f1tenth_h2h.policies.sb3_policy import network_from_policy
+
+    return save_policy(path, network_from_policy(model.policy), info={
+        "stage": "ppo", "iterations": iterations, "timesteps": int(model.num_timesteps),
+        "seed": config.seed, "ppo_config": config.to_dict(), "n_envs": run["n_envs"],
+        "bc_checkpoint": run["bc_checkpoint"], "bc_sha256": run["bc_sha256"],
+        "bc_info": {k: v for k, v in bc_info.items() if isinstance(v, (str, int, float, bool, type(None)))},
+        "final": {k: float(v) for k, v in row.items()},
+        "action_std": [float(s) for s in model.policy.log_std.detach().exp().cpu()],
+        "versions": run["versions"],
+    })

@@ -1,0 +1,257 @@
+"""PPO fine-tuning: the SB3 policy is the End2Race network, and the run resumes and logs.
+
+Runs on a procedural track with 4 worlds × 32 steps and 0.8 s scenarios, so each
+iteration is exactly one episode per world (``align_episodes``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from f1tenth_h2h.errors import PolicyError, TrainingError
+from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
+from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, count_parameters, variant_config
+
+sb3_policy = pytest.importorskip("f1tenth_h2h.policies.sb3_policy")
+from f1tenth_h2h.training.ppo import CURVE_COLUMNS, PPOConfig, finetune_ppo, read_curve  # noqa: E402
+
+TRACK = "procedural:3"
+N_ENVS, N_STEPS = 4, 32
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)  # the test runs are tiny; more threads only spin
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory):
+    from f1tenth_h2h.scenarios import Scenario, save_scenario_set
+    from f1tenth_h2h.track.lookup import load_track
+
+    track = load_track(TRACK)
+    scenarios = [Scenario(track=track.name, s0=15.0 * i, delta_s0=3.0, r_opp=line, alpha_opp=0.6,
+                          duration=N_STEPS * 0.025, seed=i)
+                 for i, line in enumerate(("left", "center", "right", "center"))]
+    path = tmp_path_factory.mktemp("sets") / "ppo_test_v1.json"
+    save_scenario_set(scenarios, path, track_lengths={track.name: track.length})
+    return str(path)
+
+
+def _bc_checkpoint(path, variant="gru", seed=0):
+    torch.manual_seed(seed)
+    net = End2RaceNet(variant_config(variant))
+    save_policy(path, net, info={"stage": "bc", "seed": seed})
+    return path
+
+
+@pytest.fixture(scope="module")
+def gru_ckpt(tmp_path_factory):
+    return _bc_checkpoint(tmp_path_factory.mktemp("bc") / "bc.ckpt")
+
+
+def _config(scenario_file, **kw):
+    base = dict(track=TRACK, scenarios=scenario_file, n_envs=N_ENVS, n_steps=N_STEPS, iterations=2,
+                n_epochs=1, batch_size=64, device="cpu", seed=3, snapshot_every=0)
+    base.update(kw)
+    return PPOConfig(**base)
+
+
+def _policy(net, critic="shared"):
+    from f1tenth_h2h.envs.observations import action_space
+    from gymnasium import spaces
+
+    cls, kwargs = sb3_policy.policy_from_network(net, critic=critic)
+    obs_space = spaces.Box(0.0, 30.0, (net.config.input_dim,), np.float32)
+    policy = cls(obs_space, action_space(), lambda _: 1e-5, **kwargs)
+    return sb3_policy.load_network_into_policy(policy, net)
+
+
+def _obs(batch, time_steps, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    ranges = torch.rand(batch, time_steps, 180, generator=g) * 10.0
+    speed = torch.rand(batch, time_steps, 1, generator=g) * 8.0
+    return torch.cat([ranges, speed], dim=-1)
+
+
+# ------------------------------------------------------------------ the policy
+def test_actor_parameter_count_is_the_paper_network_plus_log_std():
+    policy = _policy(End2RaceNet())
+    assert policy.actor_parameter_count() == 850_556 + 2
+    assert torch.allclose(policy.log_std.exp(), torch.tensor([0.05, 0.5]))
+
+
+@pytest.mark.parametrize("variant,critic", [("gru", "shared"), ("lstm", "separate")])
+def test_policy_from_bc_gives_the_bc_actions_and_extracts_back(variant, critic):
+    torch.manual_seed(1)
+    net = End2RaceNet(variant_config(variant)).eval()
+    policy = _policy(net, critic)
+    obs = _obs(3, 25)
+    with torch.no_grad():
+        want, _ = net(obs)
+        starts = torch.zeros(3 * 25)
+        starts[::25] = 1.0  # every sequence starts an episode: states must be reset
+        junk = torch.randn(1, 3, 420)
+        dist, _ = policy.get_distribution(obs.reshape(-1, 181), (junk, junk.clone()), starts)
+        mean = dist.distribution.mean.reshape(3, 25, 2)
+        back, _ = sb3_policy.network_from_policy(policy)(obs)
+    assert torch.allclose(mean, want, atol=1e-5)
+    assert torch.allclose(back, mean, atol=1e-6)
+    assert count_parameters(sb3_policy.network_from_policy(policy)) == count_parameters(net)
+
+
+def test_mid_sequence_episode_start_falls_back_and_resets():
+    torch.manual_seed(2)
+    net = End2RaceNet().eval()
+    policy = _policy(net)
+    obs = _obs(2, 20, seed=1)
+    starts = torch.zeros(2, 20)
+    starts[:, 0] = 1.0
+    starts[0, 7] = 1.0  # a second episode begins inside sequence 0
+    state = torch.zeros(1, 2, 420)
+    with torch.no_grad():
+        dist, _ = policy.get_distribution(obs.reshape(-1, 181), (state, state), starts.reshape(-1))
+        mean = dist.distribution.mean.reshape(2, 20, 2)
+        fresh, _ = net(obs[:1, 7:])
+        whole, _ = net(obs[1:])
+    assert torch.allclose(mean[0, 7:], fresh[0], atol=1e-5)
+    assert torch.allclose(mean[1], whole[0], atol=1e-5)
+
+
+def test_predict_with_episode_start_equals_a_fresh_state():
+    torch.manual_seed(3)
+    policy = _policy(End2RaceNet())
+    obs = _obs(2, 6, seed=2).numpy()
+    state = None
+    for t in range(5):  # build up some memory
+        _, state = policy.predict(obs[:, t], state=state, deterministic=True)
+    assert np.abs(state[0]).max() > 0
+    after_reset, _ = policy.predict(obs[:, 5], state=state, episode_start=np.ones(2), deterministic=True)
+    from_fresh, _ = policy.predict(obs[:, 5], state=None, deterministic=True)
+    carried, _ = policy.predict(obs[:, 5], state=state, episode_start=np.zeros(2), deterministic=True)
+    np.testing.assert_allclose(after_reset, from_fresh, atol=1e-6)
+    assert np.abs(carried - from_fresh).max() > 1e-6
+
+
+def test_unsupported_core_is_a_policy_error():
+    with pytest.raises(PolicyError, match="mlp"):
+        sb3_policy.policy_from_network(NetworkConfig(core="mlp"))
+
+
+# ------------------------------------------------------------------ the training run
+def test_run_resumes_writes_curve_and_a_policy_that_drives(gru_ckpt, scenario_file, tmp_path):
+    out = tmp_path / "run"
+    first = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=1), progress=False)
+    assert first.iterations == 1 and len(read_curve(first.curve_path)) == 1
+    result = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=2), progress=False)
+    assert result.iterations_this_run == 1  # resumed: only the missing iteration ran
+    assert result.iterations == 2 and result.timesteps == 2 * N_ENVS * N_STEPS
+    rows = read_curve(result.curve_path)
+    assert [r["iteration"] for r in rows] == [1, 2]
+    assert set(CURVE_COLUMNS) <= set(rows[0])
+    for r in rows:
+        assert r["episodes"] == N_ENVS  # exactly one trajectory per world per iteration
+        assert r["safety_pct"] + r["collision_pct"] == pytest.approx(100.0)
+        assert np.isfinite(r["approx_kl"]) and r["seconds"] > 0
+
+    net, info = load_policy(result.policy_path, expect="gru")
+    assert info["stage"] == "ppo" and info["iterations"] == 2 and info["seed"] == 3
+    bc, _ = load_policy(gru_ckpt)
+    with torch.no_grad():
+        moved = sum(float((a - b).abs().sum()) for a, b in zip(net.parameters(), bc.parameters()))
+    assert moved > 0  # PPO changed the actor
+
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+    from f1tenth_h2h.scenarios import load_scenario_set
+
+    env = H2HVecEnv(TRACK, 2, load_scenario_set(scenario_file), seed=0)
+    obs, state = env.reset(), None
+    with torch.no_grad():
+        for _ in range(5):
+            action, state = net.step(torch.as_tensor(obs), state)
+            obs, _, _, _ = env.step(action.numpy())
+    assert np.isfinite(obs).all()
+
+    again = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=2), progress=False)
+    assert again.iterations_this_run == 0 and len(read_curve(again.curve_path)) == 2
+    with pytest.raises(TrainingError, match="lr"):
+        finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=3, lr=3e-4), progress=False)
+
+
+def test_lstm_variant_runs_one_iteration(scenario_file, tmp_path):
+    ckpt = _bc_checkpoint(tmp_path / "lstm.ckpt", variant="lstm")
+    result = finetune_ppo(ckpt, tmp_path / "run", _config(scenario_file, iterations=1, variant="lstm"),
+                          progress=False)
+    net, _ = load_policy(result.policy_path, expect="lstm")
+    assert net.config.core == "lstm" and len(read_curve(result.curve_path)) == 1
+
+
+def test_checkpoint_of_another_variant_is_a_training_error(gru_ckpt, scenario_file, tmp_path):
+    with pytest.raises(TrainingError, match="core"):
+        finetune_ppo(gru_ckpt, tmp_path / "run", _config(scenario_file, variant="lstm"), progress=False)
+
+
+def test_align_episodes_needs_rollouts_as_long_as_a_scenario(gru_ckpt, scenario_file, tmp_path):
+    with pytest.raises(TrainingError, match="n_steps"):
+        finetune_ppo(gru_ckpt, tmp_path / "run", _config(scenario_file, n_steps=16), progress=False)
+
+
+def test_bad_config_values_are_named():
+    with pytest.raises(TrainingError, match="n_steps"):
+        PPOConfig(n_steps=0)
+    with pytest.raises(TrainingError, match="critic"):
+        PPOConfig(critic="none")
+
+
+def test_episode_spanning_buffer_matches_sb3_contrib_buffer(gru_ckpt):
+    """Sequences that run across episode starts give the stock buffer's log-probs and values."""
+    from sb3_contrib.common.recurrent.buffers import RecurrentRolloutBuffer
+
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+    from f1tenth_h2h.training.rollout_buffer import EpisodeSpanningRolloutBuffer, use_episode_spanning_buffer
+
+    net, _ = load_policy(gru_ckpt)
+    env = H2HVecEnv(TRACK, 3, None, seed=0)  # random 8 s scenarios; short rollouts: starts mid-way
+    model = sb3_policy.recurrent_ppo_from_network(net, env, n_steps=40, batch_size=120, n_epochs=1, seed=0,
+                                                  device="cpu")
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Stop(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+    model._setup_learn(120, Stop())
+    cb = Stop()
+    cb.init_callback(model)
+    model.collect_rollouts(model.env, cb, model.rollout_buffer, n_rollout_steps=40)
+    buf = model.rollout_buffer
+    starts = buf.episode_starts.copy()
+    starts[0] = 0.0
+    starts[13, 1] = 1.0  # force an episode start inside a sequence
+    buf.episode_starts[:] = starts
+    buf.episode_starts[0] = 1.0
+
+    def totals(buffer):
+        np.random.seed(0)
+        batch = next(buffer.get(None))
+        with torch.no_grad():
+            values, log_prob, _ = model.policy.evaluate_actions(batch.observations, batch.actions,
+                                                                batch.lstm_states, batch.episode_starts)
+        m = batch.mask > 0
+        return log_prob[m].sum().item(), values.flatten()[m].sum().item(), int(m.sum()), len(batch.mask)
+
+    spanning = EpisodeSpanningRolloutBuffer.__new__(EpisodeSpanningRolloutBuffer)
+    spanning.__dict__.update({k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in buf.__dict__.items()})
+    stock = totals(buf)
+    ours = totals(spanning)
+    assert ours[2] == stock[2] == 120
+    assert ours[0] == pytest.approx(stock[0], rel=1e-5, abs=1e-4)
+    assert ours[1] == pytest.approx(stock[1], rel=1e-5, abs=1e-4)
+    assert ours[3] < stock[3]  # and less padding
+    use_episode_spanning_buffer(model)
+    assert isinstance(model.rollout_buffer, EpisodeSpanningRolloutBuffer)
+    assert isinstance(model.rollout_buffer, RecurrentRolloutBuffer)

@@ -1,0 +1,73 @@
+"""One tiny end-to-end run of recipes/end2race.py (the smoke preset), and its resume."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from f1tenth_h2h.errors import TrainingError
+from f1tenth_h2h.training.pipeline import PRESETS, STAGES, ablation_variants, get_preset, run_pipeline
+
+ROOT = Path(__file__).resolve().parents[1]
+needs_tracks = pytest.mark.skipif(not os.environ.get("F1TENTH_H2H_TRACKS"),
+                                  reason="needs the paper tracks (F1TENTH_H2H_TRACKS)")
+
+
+def _recipe(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(ROOT / "recipes" / "end2race.py"), "--preset", "smoke", "--out", str(out),
+           "--workers", "1", *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+
+
+@needs_tracks
+@pytest.mark.paper_tracks
+def test_smoke_recipe_runs_every_stage_then_resumes(tmp_path):
+    out = tmp_path / "run"
+    first = _recipe(out)
+    assert first.returncode == 0, first.stderr[-3000:]
+    record = json.loads((out / "pipeline.json").read_text())
+    assert list(record["stages"]) == list(STAGES)
+    assert record["preset"]["name"] == "smoke"
+    for path in ("demos/index.json", "bc/gru/policy.ckpt", "bc/gru/curve.csv", "ablation/mlp/policy.ckpt",
+                 "ablation/lstm/policy.ckpt", "ppo/gru/policy.ckpt", "ppo/gru/curve.csv", "ppo/lstm/policy.ckpt",
+                 "report/results.md", "report/head_to_head.csv", "report/unseen_opponent.md", "report/ablation.csv",
+                 "report/training_curves.png"):
+        assert (out / path).is_file(), path
+    results = (out / "report" / "results.md").read_text()
+    for label in ("Expert", "BC", "PPO", "PPO (LSTM)", "Pure Pursuit", "GRU (BC)", "MLP"):
+        assert f"| {label} |" in results, label
+    assert "seed 0" in results and "Preset `smoke`" in results
+
+    # the same command again: every stage finds its work done (no new BC epochs, PPO iterations or cells)
+    curve = (out / "bc" / "gru" / "curve.csv").read_text()
+    again = _recipe(out, "--stages", "bc", "ppo", "evaluate")
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert (out / "bc" / "gru" / "curve.csv").read_text() == curve
+    assert "0 cells computed" in (out / "report" / "results.md").read_text()
+
+
+def test_presets_are_complete_and_paper_scale_is_the_papers():
+    assert set(PRESETS) == {"smoke", "quick", "paper"}
+    paper = get_preset("paper")
+    assert (paper.bc.epochs, paper.bc.lr) == (500, 1e-4)
+    assert (paper.ppo.iterations, paper.ppo.lr, paper.ppo.clip_range, paper.ppo.n_envs) == (500, 1e-5, 0.2, None)
+    assert (paper.eval_limit, paper.unseen_limit) == (0, 0)
+    assert set(ablation_variants(paper)) == {"no_norm", "linear_norm", "mlp", "transformer", "lstm"}
+    assert "gru" in ablation_variants(get_preset("quick"))  # fewer ablation epochs: its own GRU row
+
+
+def test_unknown_preset_and_stage_are_clear_errors(tmp_path):
+    with pytest.raises(TrainingError, match="unknown preset 'fast'"):
+        get_preset("fast")
+    with pytest.raises(TrainingError, match="unknown stage"):
+        run_pipeline("smoke", tmp_path, stages=["train"])
+
+
+def test_a_run_folder_of_another_preset_is_refused(tmp_path):
+    (tmp_path / "pipeline.json").write_text(json.dumps({"preset": {"name": "paper"}, "stages": {}}))
+    with pytest.raises(TrainingError, match="preset 'paper', not 'smoke'"):
+        run_pipeline("smoke", tmp_path, stages=["demos"])
