@@ -108,6 +108,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from f1tenth_h2h.policies.export import export_policy
+
+    for out in args.output:
+        print(f"wrote {export_policy(args.checkpoint, out)} (checked against the checkpoint)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="f1tenth-h2h", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -148,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--limit", type=int, default=0, help="evaluate a seeded subset of this many scenarios")
     ev.add_argument("--csv", help="write per-scenario records to this CSV file")
     ev.set_defaults(func=_evaluate)
+
+    ex = sub.add_parser("export", help="export an End2Race .ckpt to TorchScript (.pt) and/or ONNX (.onnx)")
+    ex.add_argument("checkpoint", help="End2Race checkpoint (policy.ckpt of BC or PPO)")
+    ex.add_argument("output", nargs="+", help="output files: .onnx = ONNX, anything else = TorchScript")
+    ex.set_defaults(func=_export)
 
     sc = sub.add_parser("scenarios", help="write the standard scenario sets for tracks")
     sc.add_argument("tracks", nargs="+", help="track names")

@@ -45,3 +45,15 @@ def test_console_script_help():
     out = subprocess.run(["f1tenth-h2h", "--help"], capture_output=True, text=True, check=True).stdout
     for word in ("tracks", "bench", "demo", "evaluate", "scenarios"):
         assert word in out
+
+
+def test_export_writes_torchscript_and_refuses_a_non_checkpoint(tmp_path, capsys):
+    pytest.importorskip("torch")
+    from f1tenth_h2h.policies import End2RaceNet, save_policy, variant_config
+
+    ckpt = save_policy(tmp_path / "p.ckpt", End2RaceNet(variant_config("mlp")))
+    assert main(["export", str(ckpt), str(tmp_path / "p.pt")]) == 0
+    assert (tmp_path / "p.pt").is_file() and "checked against" in capsys.readouterr().out
+    (tmp_path / "junk.ckpt").write_text("no")
+    assert main(["export", str(tmp_path / "junk.ckpt"), str(tmp_path / "j.pt")]) == 2
+    assert "not a readable End2Race checkpoint" in capsys.readouterr().err

@@ -255,3 +255,18 @@ def test_episode_spanning_buffer_matches_sb3_contrib_buffer(gru_ckpt):
     use_episode_spanning_buffer(model)
     assert isinstance(model.rollout_buffer, EpisodeSpanningRolloutBuffer)
     assert isinstance(model.rollout_buffer, RecurrentRolloutBuffer)
+
+
+def test_value_warmup_keeps_the_bc_actor_and_a_fixed_std_stays_fixed(gru_ckpt, scenario_file, tmp_path):
+    bc, _ = load_policy(gru_ckpt)
+    warm = finetune_ppo(gru_ckpt, tmp_path / "warm", _config(scenario_file, iterations=1, value_warmup=1, lr=1e-3),
+                        progress=False)
+    after, info = load_policy(warm.policy_path)
+    for name, value in bc.state_dict().items():  # the actor did not move during the warm-up iteration
+        assert torch.equal(value, after.state_dict()[name]), name
+    fixed = finetune_ppo(gru_ckpt, tmp_path / "fixed", _config(scenario_file, iterations=1, learn_std=False,
+                                                                  action_std=(0.03, 0.3), lr=1e-3), progress=False)
+    _, info = load_policy(fixed.policy_path)
+    assert info["action_std"] == pytest.approx([0.03, 0.3], rel=1e-6)
+    moved, _ = load_policy(fixed.policy_path)
+    assert any(not torch.equal(v, moved.state_dict()[k]) for k, v in bc.state_dict().items())

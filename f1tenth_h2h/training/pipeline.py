@@ -115,10 +115,13 @@ PRESETS: dict[str, Preset] = {
         bc=BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
         # the transformer costs ~10x the GRU per epoch on a CPU: paper preset only
         ablation=("no_norm", "linear_norm", "mlp", "lstm"), ablation_epochs=8,
-        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=10, n_epochs=4, batch_size=2560, lr=1e-4,
-                      snapshot_every=0),
-        ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=3, n_epochs=4, batch_size=2560, lr=1e-4,
-                           variant="lstm", snapshot_every=0),
+        # 64 shuffled scenarios per iteration; 2 value-only warm-up iterations (the BC policy's own
+        # rollouts); a fixed exploration std: a learned one grew and destabilised such short runs
+        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
+                      learn_std=False, value_warmup=2, shuffle_scenarios=True, snapshot_every=0),
+        ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
+                           learn_std=False, value_warmup=2, shuffle_scenarios=True, variant="lstm",
+                           snapshot_every=0),
         eval_limit=72, unseen_limit=24, trajectory_figures=4, gif=True,
     ),
     "paper": Preset(

@@ -66,7 +66,15 @@ class PPOConfig:
         lr, clip_range, gamma, gae_lambda, n_epochs, ent_coef, vf_coef, max_grad_norm,
             target_kl: as in SB3 PPO.
         batch_size: minibatch size in steps; ``None`` = the whole rollout in one batch.
-        action_std: initial Gaussian std (steer rad, speed m/s); learnable.
+        action_std: initial Gaussian std (steer rad, speed m/s).
+        learn_std: learn the std (True) or keep it at ``action_std`` (a fixed exploration
+            noise: short runs stay stable, as a learned std tends to grow on noisy advantages).
+        value_warmup: first iterations that train only the fresh value head (the actor and
+            std frozen), so the first policy updates use advantages of a fitted critic;
+            their curve rows are the BC policy's own rollouts, a "before" baseline.
+        shuffle_scenarios: visit the set in a seeded random order instead of its own. With
+            ``n_envs`` smaller than the set, each iteration's block is then a sample of the
+            whole track, not one stretch of it (the set is ordered by start position).
         critic: ``"shared"`` (value head on the detached actor GRU) or ``"separate"``.
         align_episodes: restart every world at each iteration (needs ``n_steps`` to cover
             the scenario duration).
@@ -94,6 +102,9 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     target_kl: float | None = None
     action_std: tuple[float, float] = (0.05, 0.5)
+    learn_std: bool = True
+    value_warmup: int = 0
+    shuffle_scenarios: bool = False
     critic: str = "shared"
     align_episodes: bool = True
     variant: str | None = None
@@ -113,6 +124,7 @@ class PPOConfig:
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 1)
         _check_int("snapshot_every", self.snapshot_every, 0)
+        _check_int("value_warmup", self.value_warmup, 0)
         _check_int("seed", self.seed, 0)
         for name in ("lr", "clip_range", "max_grad_norm"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
@@ -309,7 +321,11 @@ def _scenarios(config: PPOConfig, track) -> list:
                             f"(it has {sset.tracks})")
     sset = sset.filter(track=track.name)
     sset.check_track_lengths({track.name: track.length})
-    return list(sset)
+    scenarios = list(sset)
+    if config.shuffle_scenarios:  # blocks of n_envs < the set are then samples of the whole track
+        order = np.random.default_rng(config.seed).permutation(len(scenarios))
+        scenarios = [scenarios[i] for i in order]
+    return scenarios
 
 
 def _logger(out: Path):
@@ -418,6 +434,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
                 model._last_episode_starts = np.ones(n_envs, dtype=bool)
                 fresh = True
             stats.begin(fresh=fresh)
+            _train_actor(model, done >= config.value_warmup, config.learn_std)
             model.learn(steps_per_iter, callback=callback, reset_num_timesteps=False, log_interval=None,
                         progress_bar=False)
             t1 = time.perf_counter()
@@ -443,6 +460,14 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     return PPOResult(out_dir=out, policy_path=policy_path, model_path=model_path, curve_path=curve_path,
                      iterations=done, iterations_this_run=done - start_done, timesteps=int(model.num_timesteps),
                      last=rows[-1] if rows else {})
+
+
+def _train_actor(model, actor: bool, std: bool) -> None:
+    """Let the next update change the actor (and the std, if ``std``) or only the value head."""
+    for module in model.policy.actor_modules():
+        for p in module.parameters():
+            p.requires_grad_(actor)
+    model.policy.log_std.requires_grad_(actor and std)
 
 
 def _row(it: int, model, stats: _IterationStats, clock: dict[str, float], t0: float, t1: float) -> dict[str, float]:
