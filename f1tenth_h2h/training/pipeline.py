@@ -269,10 +269,11 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
     out = paths.report
     common = dict(workers=workers, progress=progress, backend=backend)
     agents = evaluation_agents(preset, paths)
+    same_limit = preset.unseen_limit == preset.eval_limit
+    first = [t for t in preset.tables if same_limit or t != "unseen_opponent"]
     tables = report.comparison_tables(agents, out, tracks=preset.eval_tracks, unseen_tracks=preset.unseen_tracks,
-                                      tables=preset.tables, limit=preset.eval_limit, **common)
-    tables = {k: v for k, v in tables.items() if k != "unseen_opponent" or preset.unseen_limit == preset.eval_limit}
-    if "unseen_opponent" in preset.tables and preset.unseen_limit != preset.eval_limit:
+                                      tables=first, limit=preset.eval_limit, **common)
+    if "unseen_opponent" in preset.tables and not same_limit:
         tables.update(report.comparison_tables(agents, out, tracks=(), unseen_tracks=preset.unseen_tracks,
                                                tables=("unseen_opponent",), limit=preset.unseen_limit, **common))
     variants = [v for v in ["gru", *preset.ablation] if ablation_checkpoint(preset, paths, v).is_file()]
