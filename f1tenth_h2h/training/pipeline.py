@@ -293,7 +293,10 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
                                                       out / "trajectories")):
         figures[f"PPO trajectory {i + 1} (paper Fig. 3 style)"] = fig
     if preset.gif:
-        figures["One PPO overtake (GIF)"] = report.overtake_gif(agents["PPO"], hardest, out / "overtake.gif")
+        others = [sc for sc in grid if sc not in hardest]  # the hardest pairing first, then a spread of the rest
+        candidates = hardest[:40] + others[:: max(1, len(others) // 80)]
+        figures["One PPO overtake (GIF)"] = report.overtake_gif(agents["PPO"], candidates, out / "overtake.gif",
+                                                                max_tries=len(candidates))
     wall = time.time() - started if started else None
     notes = (f"Preset `{preset.name}`: {preset.description}. Head-to-head grids: "
              f"{preset.eval_limit or 720} scenarios per track; unseen opponent: {preset.unseen_limit or 240} per "
