@@ -21,7 +21,6 @@ uninterrupted one bit for bit.
 """
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -39,7 +38,7 @@ from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
 from f1tenth_h2h.training.dataset import DemonstrationDataset
-from f1tenth_h2h.training.resume import config_differences
+from f1tenth_h2h.training.runs import config_differences, resolve_device, write_curve
 
 STATE_FORMAT = "f1tenth_h2h.bc_state"
 STATE_VERSION = 1
@@ -255,14 +254,6 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
 
 
 # ------------------------------------------------------------------ training
-def _resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise TrainingError(f"BCConfig.device={name!r} but CUDA is not available; use 'cpu' or 'auto'")
-    return torch.device(name)
-
-
 def _epoch_seed(seed: int, epoch: int) -> int:
     return int(np.random.SeedSequence([seed, epoch]).generate_state(1, dtype=np.uint64)[0] >> 1)
 
@@ -304,16 +295,6 @@ def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None
     if diff:
         raise TrainingError(f"{out} holds a BC run with another config ({'; '.join(diff)}); "
                             "use a new out_dir or delete the old one")
-
-
-def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:
-    def write(f) -> None:
-        w = csv.writer(f)
-        w.writerow(CURVE_COLUMNS)
-        for r in rows:
-            w.writerow([r["epoch"], *(repr(float(r[c])) for c in CURVE_COLUMNS[1:])])
-
-    atomic_write(path, write, mode="w")
 
 
 def _save_state(path: Path, doc: dict[str, Any]) -> None:
@@ -386,7 +367,7 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
 
     out = Path(out_dir)
     state_path, curve_path, policy_path = out / "last.pt", out / "curve.csv", out / "policy.ckpt"
-    device = _resolve_device(config.device)
+    device = torch.device(resolve_device(config.device, "BCConfig"))
     old_threads = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
@@ -410,7 +391,7 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
             curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
             best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]),
                     "weights": state["best_model"] or None}
-            _write_curve(curve_path, curve)  # drop rows of epochs lost since the last save
+            write_curve(curve_path, CURVE_COLUMNS, curve)  # drop rows of epochs lost since the last save
         start = int(state["epoch"]) if state is not None else 0
 
         inputs, targets, mask = ds.as_padded_arrays(drop_collisions=config.drop_collisions)
@@ -440,7 +421,7 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
                 if score < best["loss"]:
                     best = {"epoch": epoch, "loss": score,
                             "weights": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}}
-                _write_curve(curve_path, curve)
+                write_curve(curve_path, CURVE_COLUMNS, curve)
                 if writer is not None:
                     for k in CURVE_COLUMNS[1:]:
                         writer.add_scalar(f"bc/{k}", row[k], epoch)

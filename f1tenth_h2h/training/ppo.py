@@ -35,7 +35,7 @@ import numpy as np
 from f1tenth_h2h.atomic import atomic_write, write_json
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import PolicyError, TrainingError
-from f1tenth_h2h.training.resume import config_differences
+from f1tenth_h2h.training.runs import config_differences, resolve_device, write_curve
 
 _REWARD = RewardConfig()
 RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads")
@@ -249,16 +249,6 @@ def _callback(stats: _IterationStats, clock: dict[str, float]):
 
 
 # --------------------------------------------------------------------------- files
-def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:
-    def write(f) -> None:
-        w = csv.writer(f)
-        w.writerow(CURVE_COLUMNS)
-        for r in rows:
-            w.writerow([r[c] if isinstance(r[c], int) else repr(float(r[c])) for c in CURVE_COLUMNS])
-
-    atomic_write(path, write, mode="w")
-
-
 def read_curve(path: str | os.PathLike) -> list[dict[str, float]]:
     """The rows of a PPO ``curve.csv`` (ints for counts, floats elsewhere)."""
     path = Path(path)
@@ -302,16 +292,6 @@ def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None
 
 
 # --------------------------------------------------------------------------- setup
-def _device(name: str) -> str:
-    import torch
-
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise TrainingError(f"PPOConfig.device={name!r} but CUDA is not available; use 'cpu' or 'auto'")
-    return name
-
-
 def _scenarios(config: PPOConfig, track) -> list:
     from f1tenth_h2h.scenarios import load_scenario_set
 
@@ -372,7 +352,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     bc_path = Path(bc_checkpoint)
     out = Path(out_dir)
     net, bc_info = _load_bc(bc_path, config.variant)
-    device = _device(config.device)
+    device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
     n_envs = config.n_envs or len(scenarios)
@@ -444,7 +424,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
             for k, v in row.items():
                 model.logger.record(f"h2h/{k}", v)
             model.logger.dump(step=model.num_timesteps)
-            _write_curve(curve_path, rows)  # curve first: a crash before the model re-runs this iteration
+            write_curve(curve_path, CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs this iteration
             atomic_write(model_path, lambda f: model.save(f))
             if config.snapshot_every and done % config.snapshot_every == 0:
                 _save_actor(out / "snapshots" / f"iter_{done:04d}.ckpt", model, config, run, bc_info, done, row)
