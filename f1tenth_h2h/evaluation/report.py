@@ -368,6 +368,7 @@ def comparison_tables(
     unseen_tracks: Sequence[str] = NOVEL_TRACKS,
     tables: Sequence[str] = ("timed_trials", "head_to_head", "unseen_opponent"),
     limit: int = 0,
+    unseen_limit: int | None = None,
     seed: int = 0,
     workers: int = 2,
     batch_size: int = 40,
@@ -388,6 +389,7 @@ def comparison_tables(
         unseen_tracks: tracks of the Follow-the-Gap grids (aggregated per agent).
         tables: which of ``timed_trials``, ``head_to_head``, ``unseen_opponent`` to make.
         limit: scenarios drawn per track and grid with ``seed`` (0 = all: 720 / 240).
+        unseen_limit: the same for the Follow-the-Gap grids (None = ``limit``).
         workers: processes for evaluation (and for the timed trials).
         timed_kwargs: extra `timed_trial` arguments (``max_time``, ``s0``, ``line``).
         paper_keys: label -> ``"expert"`` / ``"bc"`` / ``"ppo"`` for the paper columns.
@@ -429,6 +431,9 @@ def comparison_tables(
         out["head_to_head"] = _write(run, "head_to_head", rows, _meta(run, "head_to_head", specs, counts, started,
                                                                    kinds=("grid",)))
     if "unseen_opponent" in tables and unseen_tracks:
+        if unseen_limit is not None and unseen_limit != limit:
+            run = _make_run(out_dir, cache_dir, workers, batch_size, progress, sim_config, timed_kwargs,
+                            unseen_limit, seed, backend)
         out["unseen_opponent"] = _unseen_table(run, specs, unseen_tracks, paper_keys)
     return out
 

@@ -269,13 +269,9 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
     out = paths.report
     common = dict(workers=workers, progress=progress, backend=backend)
     agents = evaluation_agents(preset, paths)
-    same_limit = preset.unseen_limit == preset.eval_limit
-    first = [t for t in preset.tables if same_limit or t != "unseen_opponent"]
     tables = report.comparison_tables(agents, out, tracks=preset.eval_tracks, unseen_tracks=preset.unseen_tracks,
-                                      tables=first, limit=preset.eval_limit, **common)
-    if "unseen_opponent" in preset.tables and not same_limit:
-        tables.update(report.comparison_tables(agents, out, tracks=(), unseen_tracks=preset.unseen_tracks,
-                                               tables=("unseen_opponent",), limit=preset.unseen_limit, **common))
+                                      tables=preset.tables, limit=preset.eval_limit,
+                                      unseen_limit=preset.unseen_limit, **common)
     variants = [v for v in ["gru", *preset.ablation] if ablation_checkpoint(preset, paths, v).is_file()]
     ablation_track = preset.eval_tracks[0]
     tables["ablation"] = report.ablation_table(
