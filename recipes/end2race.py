@@ -29,12 +29,15 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=2, help="processes for demonstrations and evaluation")
     p.add_argument("--backend", choices=["local", "process", "ray"], default=None,
                    help="where evaluation chunks run (default: a process pool of --workers)")
+    p.add_argument("--compare", default=None,
+                   help="another run folder (e.g. of --preset quick_paper) whose BC and PPO policies join the "
+                        "tables as the paper method's rows")
     args = p.parse_args()
     out = args.out or f"runs/end2race_{args.preset}"
     print(f"[end2race] preset {args.preset!r} ({PRESETS[args.preset].description}) -> {out}", flush=True)
     start = time.time()
     record = run_pipeline(args.preset, out, stages=args.stages, workers=args.workers, device=args.device,
-                          backend=args.backend)
+                          backend=args.backend, compare=args.compare)
     print(f"[end2race] done in {time.time() - start:.0f} s; stage times: "
           + ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in record["stages"].items()))
     if "evaluate" in record["stages"]:

@@ -195,3 +195,75 @@ def test_recipe_collects_a_scenario_set_file(tmp_path):
     assert res.returncode == 0, res.stderr
     ds = DemonstrationDataset(out)
     assert len(ds) == 2 and ds.config["scenario_set"] == "tiny_v1" and "'episodes': 2" in res.stdout
+
+
+def test_noise_repeats_drive_off_the_clean_path_with_clean_labels(tmp_path):
+    """DART: the repeats are pushed off the expert's path, yet each label is the expert's own action."""
+    noise = demos.ActionNoise(steer_std=0.15, speed_std=0.5, tau=0.2)
+    path = _collect(tmp_path / "dart", noise=noise, noise_repeats=1)
+    ds = DemonstrationDataset(path)
+    ids = [e["scenario_id"] for e in ds.outcomes()]
+    assert len(ds) == 8 and ids[4:] == [f"t/{i}:dart1" for i in range(4)]
+    assert [demos.is_noisy(i) for i in ids] == [False] * 4 + [True] * 4
+    assert ds.config["noise_repeats"] == 1 and ds.config["noise"]["steer_std"] == 0.15
+    clean, noisy = ds.episode(0), ds.episode(4)
+    n = min(len(clean["time"]), len(noisy["time"]))
+    assert np.abs(noisy["pose"][:n, :2] - clean["pose"][:n, :2]).max() > 0.05  # the car went elsewhere
+    # labels: what Pure Pursuit itself commands from the states the noisy car visited
+    from f1tenth_h2h.agents import make_agent
+    from f1tenth_h2h.sim.simulator import SimConfig as _Cfg
+
+    cfg = _Cfg()
+    pp = make_agent("pure_pursuit", track=load_track(TRACK), lidar=cfg.lidar, line="center")
+    for t in (5, 20, n - 1):
+        obs = {"pose": noisy["pose"][t], "speed": noisy["car_speed"][t, :1], "scan": noisy["scan"][t]}
+        np.testing.assert_allclose(noisy["action"][t], pp.act(obs), atol=1e-4)
+
+
+def test_action_noise_is_refused_when_malformed(tmp_path):
+    with pytest.raises(ValueError, match="steer_std"):
+        demos.ActionNoise(steer_std=-1.0)
+    with pytest.raises(ValueError, match="tau"):
+        demos.ActionNoise(tau=0.0)
+    with pytest.raises(ValueError, match="needs noise"):
+        _collect(tmp_path / "x", noise_repeats=2)
+
+
+def test_learner_driving_records_only_the_repeats_with_expert_labels(tmp_path):
+    """DAgger: an (untrained) learner drives, Pure Pursuit labels every step and takes over on disagreement."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_h2h.policies.checkpoint import save_policy
+    from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig
+    from f1tenth_h2h.training.dataset import CombinedDataset
+
+    torch.manual_seed(0)
+    learner = save_policy(tmp_path / "learner.ckpt", End2RaceNet(NetworkConfig(hidden=16)))
+    # gaps no action reaches: the learner always drives
+    driving = demos.LearnerDriving(str(learner), steer_gap=10.0, speed_gap=100.0, hold=4)
+    path = _collect(tmp_path / "dagger", noise=driving, noise_repeats=1, clean=False)
+    ds = DemonstrationDataset(path)
+    assert [e["scenario_id"] for e in ds.outcomes()] == [f"t/{i}:dart1" for i in range(4)]
+    assert ds.config["noise"]["kind"] == "LearnerDriving" and len(ds.config["noise"]["policy_sha256"]) == 64
+    plain = DemonstrationDataset(_collect(tmp_path / "plain"))
+    a, b = plain.episode(0), ds.episode(0)
+    n = min(len(a["time"]), len(b["time"]))
+    assert np.abs(a["pose"][:n] - b["pose"][:n]).max() > 0.01  # the learner drove
+    # tiny gaps: the untrained learner always disagrees, so the expert always holds control
+    held = DemonstrationDataset(_collect(tmp_path / "held", noise=demos.LearnerDriving(
+        str(learner), steer_gap=1e-6, speed_gap=1e-6), noise_repeats=1, clean=False)).episode(0)
+    np.testing.assert_allclose(held["pose"], a["pose"], atol=1e-6)
+    from f1tenth_h2h.agents import make_agent
+
+    pp = make_agent("pure_pursuit", track=load_track(TRACK), lidar=SimConfig().lidar, line="center")
+    for t in (3, n // 2, n - 1):
+        obs = {"pose": b["pose"][t], "speed": b["car_speed"][t, :1], "scan": b["scan"][t]}
+        np.testing.assert_allclose(b["action"][t], pp.act(obs), atol=1e-4)
+    both = CombinedDataset([plain, ds])
+    assert len(both) == 8 and both.kept() == plain.kept() + [4 + i for i in ds.kept()]
+    x, y, m = both.as_padded_arrays()
+    assert x.shape[0] == len(both.kept()) == y.shape[0] == m.shape[0] and m.sum() == sum(
+        int(e["steps"]) for i, e in enumerate(both.outcomes()) if i in both.kept())
+    with pytest.raises(ValueError, match="not a file"):
+        demos.LearnerDriving(str(tmp_path / "missing.ckpt"))
+    with pytest.raises(ValueError, match="clean=False"):
+        _collect(tmp_path / "none", clean=False)

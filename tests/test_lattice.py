@@ -165,3 +165,39 @@ def test_lookahead_shrinks_only_on_a_curved_plan(stadium):
     # at the start of a quintic the target point nearer the car sits even closer to the line
     assert np.sign(steers[3.0, "swerve"]) == np.sign(steers[0.0, "swerve"])
     assert abs(steers[3.0, "swerve"] - steers[0.0, "swerve"]) > 1e-4
+
+
+def test_side_bias_turns_a_centred_obstacle_into_a_left_pass(stadium):
+    """A car dead ahead on the line: the symmetric cost leaves left and right tied; the bias picks left."""
+    pose = np.array([X0, 0.0, 0.0])
+    scan = synthetic_scan(np.concatenate([WALLS, _box(X0 + 2.0, 0.0)]), pose, 1440)
+    sym = LatticePlanner(reference=stadium)
+    sym.act(_obs(scan, 2.0))
+    total = sym.last_plan["speed_term"][0] + sym.last_plan["clear_term"][0]
+    ok = sym.last_plan["feasible"][0]
+    left = np.where(ok, total, np.inf)[ZERO + 1:].min()
+    right = np.where(ok, total, np.inf)[:ZERO].min()
+    assert left == pytest.approx(right, abs=1e-6)  # mirror images of each other
+    biased = LatticePlanner(reference=stadium, side_bias=0.05)
+    biased.act(_obs(scan, 2.0))
+    assert sym.last_plan["offset"][0] < 0.0 < biased.last_plan["offset"][0]  # the tie: loop order vs the bias
+    mirrored = LatticePlanner(reference=stadium, side_bias=0.05)
+    mirrored.act(_obs(synthetic_scan(np.concatenate([WALLS, _box(X0 + 2.0, 0.3)]), pose, 1440), 2.0))
+    assert mirrored.last_plan["offset"][0] < 0.0  # a clear cost difference still wins over the bias
+
+
+def test_keep_pace_blocks_the_cut_back_while_a_car_is_alongside(stadium):
+    """The ego at +0.5 m with a car beside it on the line: the static scan lets it return to the
+    line ahead of the car; with keep_pace the car is assumed to keep up, so the return is blocked."""
+    pose = np.array([X0, 0.5, 0.0])
+    scan = synthetic_scan(np.concatenate([WALLS, _box(X0 - 0.5, 0.0)]), pose, 1440)
+    static = LatticePlanner(reference=stadium)
+    static.act(_obs(scan, 6.0, pose=pose))
+    assert static.last_plan["offset"][0] < 0.5  # moves back toward the line, across the car's lane
+    paced = LatticePlanner(reference=stadium, keep_pace=1.0)
+    paced.act(_obs(scan, 6.0, pose=pose))
+    assert paced.last_plan["offset"][0] >= 0.45
+    with pytest.raises(AgentError, match="keep_pace"):
+        LatticePlanner(reference=stadium, keep_pace=1.5)
+    with pytest.raises(AgentError, match="side_bias"):
+        LatticePlanner(reference=stadium, side_bias=-1.0)

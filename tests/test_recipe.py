@@ -51,7 +51,11 @@ def test_smoke_recipe_runs_every_stage_then_resumes(tmp_path):
 
 
 def test_presets_are_complete_and_paper_scale_is_the_papers():
-    assert set(PRESETS) == {"smoke", "quick", "paper"}
+    assert set(PRESETS) == {"smoke", "quick", "quick_paper", "paper"}
+    # the paper method at quick scale: the paper's expert, no noise; ours: our teacher, one DART repeat
+    assert (get_preset("quick_paper").expert_kwargs, get_preset("quick_paper").demo_noise_repeats) == ({}, 0)
+    assert get_preset("quick").expert_kwargs and get_preset("quick").demo_noise_repeats == 1
+    assert get_preset("quick").bc == get_preset("quick_paper").bc  # BC itself is the same
     paper = get_preset("paper")
     assert (paper.bc.epochs, paper.bc.lr) == (500, 1e-4)
     assert (paper.ppo.iterations, paper.ppo.lr, paper.ppo.clip_range, paper.ppo.n_envs) == (500, 1e-5, 0.2, None)

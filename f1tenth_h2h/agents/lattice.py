@@ -109,7 +109,7 @@ _X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
 # params vector
 (_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
  _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT, _P_THIN,
- _P_LDK) = range(24)
+ _P_LDK, _P_SIDE, _P_PACE) = range(26)
 
 
 def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
@@ -264,6 +264,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     v0 = max(v0, 0.0)
     dt = p[_P_DT]
     d_c = p[_P_DC]
+    pace = p[_P_PACE]
     vmax = p[_P_VMAX]
     row0 = _row(table, ds, s0)
     # start from the previous plan at this s (Werling-style continuity: Pure Pursuit, not the
@@ -324,6 +325,10 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
                 qx = row[_X] + row[_NX] * d
                 qy = row[_Y] + row[_NY] * d
                 dmin2 = min(dmin2, _clearance2(qx, qy, x, y, ox, oy, start, d_c, g, dmin2))
+                if pace > 0.0:  # the same lateral move if what is beside the car kept `pace` of its speed
+                    rp = _row(table, ds, s0 + (1.0 - pace) * sd)
+                    dmin2 = min(dmin2, _clearance2(rp[_X] + rp[_NX] * d, rp[_Y] + rp[_NY] * d, x, y, ox, oy, start,
+                                                   d_c, g, dmin2))
                 if ok:
                     kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
                     if (v * v * abs(kap) > p[_P_ALAT] or abs(kap) > p[_P_KMAX]
@@ -335,7 +340,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
             clear_term[j, k] = p[_P_LAMBDA] * pen * pen
             feasible[j, k] = ok
             key = (speed_term[j, k] + clear_term[j, k] + p[_P_EPS_C] * abs(offsets[j])
-                   + p[_P_EPS_S] * abs(offsets[j] - last))
+                   + p[_P_EPS_S] * abs(offsets[j] - last) + p[_P_SIDE] * max(0.0, -offsets[j]))
             if ok and key < best:
                 best, bj, bk = key, j, k
             if key < best_any:
@@ -426,6 +431,15 @@ class LatticePlanner:
         corridor: half width of the corridor without a track, m.
         scan_thinning: consecutive returns closer than this to the last kept one are
             skipped (m); clearances are then off by at most this much.
+        side_bias: cost per metre of offset to the right of the line (0 = the paper's
+            symmetric cost). A small bias turns near-ties between passing left and right
+            into "pass left", so the choice is a function of what the car sees and a
+            student can learn it (MSE regression averages a coin flip into the middle).
+        keep_pace: ``ρ`` in [0, 1]. Besides the paper's static scan, each cost point's
+            clearance is also measured as if what the car sees kept ``ρ`` of the car's own
+            speed (the point is queried ``(1 − ρ)·Δs`` ahead instead of ``Δs``); the worse of
+            the two counts. With ``ρ > 0`` a car alongside blocks a lateral move toward it,
+            so the planner does not cut back before it is clear (0 = the paper's expert).
 
     Attributes:
         last_plan: details of the latest call (offsets, speed scales, ``speed_term``,
@@ -458,6 +472,8 @@ class LatticePlanner:
         corridor: float = 1.1,
         scan_thinning: float = 0.0,
         lookahead_curvature: float = 3.0,
+        side_bias: float = 0.0,
+        keep_pace: float = 0.0,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
 
@@ -477,6 +493,10 @@ class LatticePlanner:
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise AgentError(f"LatticePlanner {key} must be a positive number, got {value!r}")
+        if not (math.isfinite(side_bias) and side_bias >= 0):
+            raise AgentError(f"LatticePlanner side_bias must be a number >= 0, got {side_bias!r}")
+        if not (math.isfinite(keep_pace) and 0.0 <= keep_pace <= 1.0):
+            raise AgentError(f"LatticePlanner keep_pace must lie in [0, 1], got {keep_pace!r}")
         if not lo_len <= hi_len:
             raise AgentError(f"LatticePlanner lateral_length must be (min, max) with min <= max, got {lateral_length!r}")
         if len(lookahead) != 3 or not 0 < lookahead[0] <= lookahead[2] or lookahead[1] < 0:
@@ -491,7 +511,7 @@ class LatticePlanner:
         self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
                                 math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
                                 range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, scan_thinning,
-                                lookahead_curvature], dtype=np.float64)
+                                lookahead_curvature, side_bias, keep_pace], dtype=np.float64)
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None

@@ -58,13 +58,18 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
-              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None) -> list[dict]:
+              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None,
+              perturb: Callable[[np.ndarray, dict], None] | None = None) -> list[dict]:
     """Run scenarios of one track together in a batched simulator; one record each.
 
     ``on_step(obs, actions, active)``, if given, sees every control step before it is
     simulated: the ``(K, 2, ...)`` observations, the ``(K, 2, 2)`` actions about to be
     applied and the ``(K,)`` mask of worlds whose episode is still running (arrays are
     reused between steps: copy what you keep). Demonstration recording uses it.
+    ``perturb(ego_actions, ego_obs)``, if given, then changes the ``(K, 2)`` ego actions in
+    place before they are simulated: what ``on_step`` saw stays the label, what ``perturb``
+    made is what the car does (noise-injected demonstrations, DART; a learner driving
+    with the expert taking over, DAgger).
     """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
     from f1tenth_h2h.envs.opponents import OpponentPool
@@ -93,6 +98,10 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         actions[done] = 0.0
         if on_step is not None:
             on_step(obs, actions, ~done)
+        if perturb is not None:
+            ego_now = actions[:, 0].copy()
+            perturb(ego_now, ego_obs)
+            actions[:, 0] = np.where(done[:, None], 0.0, ego_now)
         obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}

@@ -702,6 +702,8 @@ def write_report(out_dir: str | os.PathLike, tables: Mapping[str, Table] | Seque
                 lines += [f"* {name}: not produced (see the warnings of the run).", ""]
                 continue
             rel = os.path.relpath(Path(path).resolve(), out.resolve())
-            lines += [f"### {name}", "", f"![{name}]({Path(rel).as_posix()})", ""]
+            link = f"[{Path(rel).name}]({Path(rel).as_posix()})" if Path(rel).suffix == ".md" else \
+                f"![{name}]({Path(rel).as_posix()})"  # a document is linked, a picture shown
+            lines += [f"### {name}", "", link, ""]
     text = "\n".join(lines).rstrip() + "\n"
     return atomic_write(out / "results.md", lambda f: f.write(text), mode="w")

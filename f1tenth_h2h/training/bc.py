@@ -35,9 +35,9 @@ import torch
 
 from f1tenth_h2h.atomic import atomic_write, write_json
 from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
-from f1tenth_h2h.policies.checkpoint import save_policy
+from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
-from f1tenth_h2h.training.dataset import DemonstrationDataset
+from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
 from f1tenth_h2h.training.runs import config_differences, resolve_device, write_curve
 
 STATE_FORMAT = "f1tenth_h2h.bc_state"
@@ -70,6 +70,8 @@ class BCConfig:
         checkpoint_every: epochs between training-state saves (a crash loses at most this many).
         num_threads: torch CPU threads during training (None = torch's default).
         drop_collisions: train without the episodes that ended in a collision (the paper does).
+        init_from: an End2Race ``.ckpt`` of this architecture to start from instead of a
+            fresh network (fine-tuning, e.g. after a DAgger round); None = fresh.
     """
 
     variant: str = "gru"
@@ -86,6 +88,7 @@ class BCConfig:
     checkpoint_every: int = 1
     num_threads: int | None = None
     drop_collisions: bool = True
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
@@ -350,7 +353,12 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
     if not isinstance(config, BCConfig):
         raise TrainingError(f"config must be a BCConfig, got {type(config).__name__}")
     try:
-        ds = dataset if isinstance(dataset, DemonstrationDataset) else DemonstrationDataset(dataset)
+        if isinstance(dataset, (DemonstrationDataset, CombinedDataset)):
+            ds = dataset
+        elif isinstance(dataset, (list, tuple)):
+            ds = CombinedDataset(dataset)
+        else:
+            ds = DemonstrationDataset(dataset)
     except DatasetError as err:
         raise TrainingError(f"cannot train BC: {err}") from err
     net_cfg = config.network_config()
@@ -382,6 +390,9 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
 
         torch.manual_seed(config.seed)
         net = End2RaceNet(net_cfg).to(device)
+        if config.init_from is not None and state is None:
+            start_net, _ = load_policy(config.init_from, expect=net_cfg)
+            net.load_state_dict(start_net.state_dict())
         optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
         curve: list[dict[str, float]] = []
         best = {"epoch": 0, "loss": math.inf, "weights": None}

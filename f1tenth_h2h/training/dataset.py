@@ -259,3 +259,65 @@ def write_readme(path: str | os.PathLike, index: dict) -> Path:
         counts=", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none yet", format_doc=doc,
     )
     return atomic_write(Path(path) / README_FILE, lambda f: f.write(text), mode="w")
+
+
+class CombinedDataset:
+    """Several demonstration folders read as one (e.g. the demonstrations plus a DAgger round).
+
+    Episodes are numbered folder after folder. It offers what behaviour cloning reads of a
+    `DemonstrationDataset`: ``kept``, ``as_padded_arrays``, ``outcomes``, ``config``,
+    ``index["fingerprint"]`` (a digest of the parts'), ``complete``, ``path`` (the first).
+
+    Args:
+        parts: `DemonstrationDataset` objects or folders, all with the same beam count.
+    """
+
+    def __init__(self, parts) -> None:
+        import hashlib
+
+        self.parts = [p if isinstance(p, DemonstrationDataset) else DemonstrationDataset(p) for p in parts]
+        if not self.parts:
+            raise DatasetError("CombinedDataset needs at least one dataset")
+        beams = {int(p.config["n_beams"]) for p in self.parts}
+        if len(beams) != 1:
+            raise DatasetError(f"cannot combine datasets of different beam counts {sorted(beams)}: "
+                               + ", ".join(f"{p.path} ({p.config['n_beams']})" for p in self.parts))
+        self.path = self.parts[0].path
+        digest = hashlib.sha256("|".join(str(p.index.get("fingerprint")) for p in self.parts).encode()).hexdigest()
+        self.index = {"fingerprint": digest[:16], "parts": [str(p.path) for p in self.parts]}
+
+    def __len__(self) -> int:
+        return sum(len(p) for p in self.parts)
+
+    def __repr__(self) -> str:
+        return f"CombinedDataset({[str(p.path) for p in self.parts]!r}, episodes={len(self)})"
+
+    @property
+    def config(self) -> dict:
+        return self.parts[0].config
+
+    @property
+    def complete(self) -> bool:
+        return all(p.complete for p in self.parts)
+
+    def outcomes(self) -> list[dict]:
+        return [e for p in self.parts for e in p.outcomes()]
+
+    def kept(self, drop_collisions: bool = True) -> list[int]:
+        out, offset = [], 0
+        for p in self.parts:
+            out += [offset + i for i in p.kept(drop_collisions)]
+            offset += len(p)
+        return out
+
+    def as_padded_arrays(self, drop_collisions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The parts' `DemonstrationDataset.as_padded_arrays`, stacked and padded to the longest episode."""
+        arrays = [p.as_padded_arrays(drop_collisions) for p in self.parts if p.kept(drop_collisions)]
+        if not arrays:
+            raise DatasetError(f"{self!r}: no episodes left (drop_collisions={drop_collisions})")
+        t_max = max(a[0].shape[1] for a in arrays)
+
+        def pad(x: np.ndarray) -> np.ndarray:
+            return np.pad(x, [(0, 0), (0, t_max - x.shape[1])] + [(0, 0)] * (x.ndim - 2))
+
+        return tuple(np.concatenate([pad(a[k]) for a in arrays]) for k in range(3))  # type: ignore[return-value]

@@ -12,11 +12,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import time
 from concurrent.futures import as_completed
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -33,6 +35,124 @@ from f1tenth_h2h.training.dataset import (
     write_readme,
     write_shard,
 )
+
+
+@dataclass(frozen=True)
+class ActionNoise:
+    """Noise injected into the expert's executed actions, labels kept clean (DART).
+
+    A student driven by its own imperfect policy drifts into states the expert never
+    visits; demonstrations whose car is pushed off the expert's path by this noise, with
+    the expert's own (clean) action as the label at every step, show how it recovers.
+    The noise is an Ornstein-Uhlenbeck process per world and action component, so it
+    pushes for a while (``tau``) instead of averaging out step by step.
+
+    Args:
+        steer_std: stationary std of the steering noise, rad.
+        speed_std: stationary std of the speed-command noise, m/s.
+        tau: correlation time, s.
+    """
+
+    steer_std: float = 0.03
+    speed_std: float = 0.3
+    tau: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("steer_std", "speed_std", "tau"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"ActionNoise.{name} must be a finite number >= 0, got {v!r}")
+        if self.tau <= 0:
+            raise ValueError(f"ActionNoise.tau must be > 0 s, got {self.tau!r}")
+
+    def perturber(self, noisy: np.ndarray, control_dt: float, seed: int) -> Callable[[np.ndarray], None]:
+        """The ``perturb`` hook of `run_chunk`: adds this noise to the worlds where ``noisy`` is True."""
+        from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT
+
+        rng = np.random.default_rng(seed)
+        theta = min(1.0, control_dt / self.tau)
+        std = np.array([self.steer_std, self.speed_std])
+        state = rng.standard_normal((len(noisy), 2)) * std
+        mask = np.asarray(noisy, bool)[:, None]
+
+        def perturb(actions: np.ndarray, obs: dict | None = None) -> None:
+            state[:] += -theta * state + std * math.sqrt(2.0 * theta) * rng.standard_normal(state.shape)
+            actions += np.where(mask, state, 0.0)
+            np.clip(actions[:, 0], -STEER_LIMIT, STEER_LIMIT, out=actions[:, 0])
+            np.clip(actions[:, 1], max(SPEED_MIN, 0.0), SPEED_MAX, out=actions[:, 1])
+
+        return perturb
+
+
+@dataclass(frozen=True)
+class LearnerDriving:
+    """A learner drives the repeats, the expert labels every step and takes over when they disagree.
+
+    Intervention-style DAgger: the student policy (``policy``, an End2Race checkpoint)
+    drives, the expert computes its action on every step (so its memory follows the
+    states it labels), and when the two differ by more than ``steer_gap`` rad or
+    ``speed_gap`` m/s the expert drives for the next ``hold`` steps. The recorded labels
+    are always the expert's: they show it recovering from the learner's own mistakes,
+    the states a student reaches and plain demonstrations never contain.
+
+    Args:
+        policy: path of the learner's ``.ckpt``.
+        steer_gap, speed_gap: disagreement that hands control to the expert.
+        hold: control steps the expert then keeps it (20 = 0.5 s at 40 Hz).
+    """
+
+    policy: str
+    steer_gap: float = 0.1
+    speed_gap: float = 1.5
+    hold: int = 20
+
+    def __post_init__(self) -> None:
+        if not Path(self.policy).is_file():
+            raise ValueError(f"LearnerDriving.policy: {self.policy} is not a file")
+        for name in ("steer_gap", "speed_gap"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"LearnerDriving.{name} must be a positive number, got {v!r}")
+        if isinstance(self.hold, bool) or not isinstance(self.hold, int) or self.hold < 0:
+            raise ValueError(f"LearnerDriving.hold must be an integer >= 0, got {self.hold!r}")
+
+    def perturber(self, driven: np.ndarray, control_dt: float, seed: int) -> Callable[[np.ndarray, dict], None]:
+        """The ``perturb`` hook of `run_chunk`: the learner's action where ``driven``, unless the expert holds."""
+        from f1tenth_h2h.agents.learned import LearnedAgent
+
+        learner = LearnedAgent(self.policy)
+        mask = np.asarray(driven, bool)
+        expert_left = np.zeros(len(mask), np.int64)
+        gap = np.array([self.steer_gap, self.speed_gap])
+
+        def perturb(actions: np.ndarray, obs: dict) -> None:
+            mine = np.asarray(learner.act_batch(obs), dtype=np.float64)
+            take_over = mask & (np.abs(mine - actions) > gap).any(axis=1)
+            expert_left[take_over] = self.hold
+            learner_drives = mask & (expert_left == 0)
+            expert_left[:] = np.maximum(expert_left - 1, 0)
+            actions[learner_drives] = mine[learner_drives]
+
+        return perturb
+
+
+NOISY_SUFFIX = ":dart"
+"""Scenario-id suffix of a noise-injected repeat (``<id>:dart<r>``)."""
+
+
+def noisy_repeats(scenarios: Sequence, repeats: int) -> list:
+    """Copies of ``scenarios`` for noise-injected runs: ids ``<id>:dart<r>``, fresh seeds."""
+    out = []
+    for r in range(1, repeats + 1):
+        for sc in scenarios:
+            seed = int(np.random.SeedSequence([int(sc.seed), r, 0xDA27]).generate_state(1)[0] & 0x7FFFFFFF)
+            out.append(dataclasses.replace(sc, scenario_id=f"{sc.scenario_id}{NOISY_SUFFIX}{r}", seed=seed))
+    return out
+
+
+def is_noisy(scenario_id: str) -> bool:
+    """Whether a recorded episode is a noise-injected repeat."""
+    return NOISY_SUFFIX in scenario_id
 
 
 class StepRecorder:
@@ -83,14 +203,22 @@ def collect_shard(
     sim_config,
     fingerprint: str,
     expert_kwargs: dict | None = None,
+    noise: ActionNoise | LearnerDriving | None = None,
 ) -> dict:
-    """Run one chunk of scenarios with the expert as ego, write ``shard_<shard>.npz``; returns its meta."""
+    """Run one chunk of scenarios with the expert as ego, write ``shard_<shard>.npz``; returns its meta.
+
+    With ``noise``, the noise-injected repeats among ``scenarios`` (`is_noisy`) drive with
+    it; every recorded action is the expert's own.
+    """
     from f1tenth_h2h import __version__
     from f1tenth_h2h.evaluation.head_to_head import run_chunk
 
     t0 = time.perf_counter()
     rec = StepRecorder(sim_config.control_dt)
-    records = run_chunk(expert, list(scenarios), sim_config, expert_kwargs, on_step=rec)
+    noisy = np.array([is_noisy(sc.scenario_id) for sc in scenarios])
+    perturb = (noise.perturber(noisy, sim_config.control_dt, seed=int(scenarios[0].seed) + 7919 * shard)
+               if noise is not None and noisy.any() else None)
+    records = run_chunk(expert, list(scenarios), sim_config, expert_kwargs, on_step=rec, perturb=perturb)
     steps, offsets = rec.episodes()
     episodes = []
     for j, (sc, r) in enumerate(zip(scenarios, records)):
@@ -142,6 +270,9 @@ def collect_demonstrations(
     resume: bool = True,
     sim_config=None,
     expert_kwargs: dict | None = None,
+    noise: ActionNoise | LearnerDriving | None = None,
+    noise_repeats: int = 0,
+    clean: bool = True,
 ) -> Path:
     """Record ``expert`` as the ego over every scenario; returns the dataset folder.
 
@@ -159,6 +290,13 @@ def collect_demonstrations(
         sim_config: simulator options (default 40 Hz); its ``beam_stride`` is set to
             ``beam_stride``.
         expert_kwargs: extra constructor arguments for the expert.
+        noise: with ``noise_repeats`` > 0, every scenario is also driven ``noise_repeats``
+            more times with this noise injected into the executed actions (ids
+            ``<id>:dart<r>``, labels the expert's clean actions; see `ActionNoise`).
+            ``noise`` may instead be `LearnerDriving` (a student drives the repeats, the
+            expert takes over when they disagree: DAgger).
+        noise_repeats: noise-injected runs per scenario (0 = clean demonstrations only).
+        clean: also record the plain demonstrations (False: only the repeats).
     """
     from tqdm.auto import tqdm
 
@@ -168,6 +306,14 @@ def collect_demonstrations(
     scenarios_list = list(scenarios)
     if not scenarios_list:
         raise ValueError("collect_demonstrations: no scenarios given")
+    if isinstance(noise_repeats, bool) or not isinstance(noise_repeats, int) or noise_repeats < 0:
+        raise ValueError(f"noise_repeats must be an integer >= 0, got {noise_repeats!r}")
+    if noise_repeats and noise is None:
+        raise ValueError("noise_repeats > 0 needs noise=ActionNoise(...)")
+    if noise_repeats:
+        scenarios_list = (scenarios_list if clean else []) + noisy_repeats(scenarios_list, noise_repeats)
+    elif not clean:
+        raise ValueError("clean=False needs noise_repeats > 0 (there would be nothing to record)")
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     if not (isinstance(workers, int) and workers >= 1):
@@ -186,6 +332,12 @@ def collect_demonstrations(
         "sim_config": _jsonable(dataclasses.asdict(cfg)),
         "scenario_set": getattr(scenarios, "name", None), "scenario_set_version": getattr(scenarios, "version", None),
     }
+    if noise_repeats:  # absent otherwise, so clean collections keep their fingerprint
+        config.update(noise={"kind": type(noise).__name__, **dataclasses.asdict(noise)}, noise_repeats=noise_repeats)
+        if isinstance(noise, LearnerDriving):
+            config["noise"]["policy_sha256"] = hashlib.sha256(Path(noise.policy).read_bytes()).hexdigest()
+    if not clean:
+        config["clean"] = False
     fingerprint = hashlib.sha256(json.dumps(
         {"config": {k: v for k, v in config.items() if k != "scenario_set_version"},
          "scenarios": [sc.to_dict() for sc in scenarios_list]}, sort_keys=True).encode()).hexdigest()[:16]
@@ -223,7 +375,8 @@ def collect_demonstrations(
     todo = [k for k in range(len(plan)) if k not in metas]
     bar = tqdm(total=len(scenarios_list), initial=sum(len(plan[k]) for k in metas), desc="demonstrations",
                unit="scenario", disable=not progress)
-    args = [(out, k, [scenarios_list[i] for i in plan[k]], expert, cfg, fingerprint, expert_kwargs) for k in todo]
+    args = [(out, k, [scenarios_list[i] for i in plan[k]], expert, cfg, fingerprint, expert_kwargs,
+             noise if noise_repeats else None) for k in todo]
     try:
         if workers == 1 or len(todo) <= 1:
             for a in args:

@@ -33,9 +33,10 @@ from f1tenth_h2h.atomic import write_json
 from f1tenth_h2h.errors import TrainingError
 from f1tenth_h2h.evaluation.tables import NOVEL_TRACKS, PAPER_TRACKS
 from f1tenth_h2h.training.bc import BCConfig
+from f1tenth_h2h.training.demonstrations import ActionNoise
 from f1tenth_h2h.training.ppo import PPOConfig
 
-STAGES = ("demos", "bc", "ablation", "ppo", "evaluate")
+STAGES = ("demos", "bc", "dagger", "ablation", "ppo", "evaluate")
 
 ABLATION_LABELS = {"gru": "GRU (BC)", "no_norm": "No Norm.", "linear_norm": "Linear Norm.", "mlp": "MLP",
                    "transformer": "Transformer", "lstm": "LSTM"}
@@ -50,6 +51,17 @@ class Preset:
         name, description: shown in logs and results.md.
         demo_set: scenario set the expert demonstrates on (paper: Austin's 720-grid).
         demo_limit: seeded subset of it (0 = all).
+        expert_kwargs: `LatticePlanner` options of the teacher that records the
+            demonstrations ({} = the paper's expert); a teacher with options is evaluated
+            as its own row ("Teacher") beside the paper's expert.
+        demo_noise, demo_noise_repeats: noise-injected (DART) repeats of every
+            demonstration scenario (`f1tenth_h2h.training.demonstrations.ActionNoise`).
+        dagger_rounds: DAgger rounds after BC (0 = none, the paper's). Each round the
+            latest BC policy drives every demonstration scenario once with the teacher
+            labelling and taking over when they disagree (`LearnerDriving`), then BC goes
+            on from that policy over all data so far for ``dagger_bc``'s epochs.
+        dagger_bc: BC settings of the DAgger fine-tunes (None = ``bc``).
+        dagger_steer_gap, dagger_speed_gap, dagger_hold: when the teacher takes over.
         bc: the GRU policy's BC settings.
         ablation: variants trained like ``bc`` for the ablation table (``lstm`` is also
             what the LSTM PPO run starts from).
@@ -69,6 +81,14 @@ class Preset:
     description: str
     demo_set: str = "austin_grid_v1"
     demo_limit: int = 0
+    expert_kwargs: dict = field(default_factory=dict)
+    demo_noise: ActionNoise | None = None
+    demo_noise_repeats: int = 0
+    dagger_rounds: int = 0
+    dagger_bc: BCConfig | None = None
+    dagger_steer_gap: float = 0.1
+    dagger_speed_gap: float = 1.5
+    dagger_hold: int = 20
     bc: BCConfig = field(default_factory=BCConfig)
     ablation: tuple[str, ...] = ("no_norm", "linear_norm", "mlp", "transformer", "lstm")
     ablation_epochs: int | None = None
@@ -87,6 +107,7 @@ class Preset:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["bc"], d["ppo"] = self.bc.to_dict(), self.ppo.to_dict()
+        d["dagger_bc"] = self.dagger_bc.to_dict() if self.dagger_bc else None
         d["ppo_lstm"] = self.ppo_lstm.to_dict() if self.ppo_lstm else None
         return d
 
@@ -97,11 +118,16 @@ class Preset:
             ppo_lstm=dataclasses.replace(self.ppo_lstm, device=device) if self.ppo_lstm else None)
 
 
+QUICK_TEACHER = {"keep_pace": 0.7, "side_bias": 0.05}
+"""`LatticePlanner` options of our teacher (measured on the full Austin grid: 98.2 % safety,
+94.9 % overtakes against the paper expert's 92.5 / 91.8; see docs/results.md)."""
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke", description="a seconds-long end-to-end check of every stage (CI)",
         demo_limit=6,
         bc=BCConfig(epochs=2, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1),
+        dagger_rounds=1, dagger_bc=BCConfig(epochs=1, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1),
         ablation=("mlp",), ablation_epochs=1,
         ppo=PPOConfig(n_envs=2, n_steps=48, iterations=1, n_epochs=1, align_episodes=False, snapshot_every=0),
         ppo_lstm=PPOConfig(n_envs=2, n_steps=48, iterations=1, n_epochs=1, align_episodes=False, variant="lstm",
@@ -111,9 +137,24 @@ PRESETS: dict[str, Preset] = {
         trajectory_figures=1, gif=False,
     ),
     "quick": Preset(
-        name="quick", description="every stage at laptop scale: a 2-core CPU in under an hour",
+        name="quick", description="our End2Race at laptop scale: a 2-core CPU in under an hour",
+        # the teacher: the paper's lattice expert plus keep_pace (no cut-back while a car is alongside)
+        # and side_bias (a learnable pass side); one noise-injected (DART) repeat of every demonstration
+        expert_kwargs=QUICK_TEACHER, demo_noise=ActionNoise(), demo_noise_repeats=1,
         bc=BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
         # the transformer costs ~10x the GRU per epoch on a CPU: paper preset only
+        ablation=("no_norm", "linear_norm", "mlp", "lstm"), ablation_epochs=8,
+        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
+                      learn_std=False, value_warmup=2, warmup_until_ev=0.3, max_value_warmup=6,
+                      critic_lr_scale=30.0, shuffle_scenarios=True, snapshot_every=0),
+        ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
+                           learn_std=False, value_warmup=2, critic_lr_scale=30.0, shuffle_scenarios=True,
+                           variant="lstm", snapshot_every=0),
+        eval_limit=0, unseen_limit=0, trajectory_figures=4, gif=True,
+    ),
+    "quick_paper": Preset(
+        name="quick_paper", description="the paper's method (its expert, BC and PPO) at laptop scale",
+        bc=BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
         ablation=("no_norm", "linear_norm", "mlp", "lstm"), ablation_epochs=8,
         # 64 shuffled scenarios per iteration; 2 value-only warm-up iterations (the BC policy's own
         # rollouts); a fixed exploration std: a learned one grew and destabilised such short runs
@@ -122,7 +163,7 @@ PRESETS: dict[str, Preset] = {
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            learn_std=False, value_warmup=2, shuffle_scenarios=True, variant="lstm",
                            snapshot_every=0),
-        eval_limit=72, unseen_limit=24, trajectory_figures=4, gif=True,
+        eval_limit=0, unseen_limit=0, trajectory_figures=4, gif=True,
     ),
     "paper": Preset(
         name="paper", description="the paper's scale (GPU and many cores)",
@@ -152,6 +193,12 @@ class RunPaths:
 
     def bc(self, variant: str = "gru") -> Path:
         return self.root / "bc" / variant
+
+    def dagger_demos(self, round_: int) -> Path:
+        return self.root / "dagger" / f"round_{round_}" / "demos"
+
+    def dagger_bc(self, round_: int) -> Path:
+        return self.root / "dagger" / f"round_{round_}" / "bc"
 
     def ablation(self, variant: str) -> Path:
         return self.root / "ablation" / variant
@@ -183,7 +230,9 @@ def stage_demos(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: 
     if preset.demo_limit:
         scenarios = scenarios.subset(preset.demo_limit, seed=0)
     collect_demonstrations(scenarios, paths.demos, expert="lattice", workers=workers,
-                           chunk_size=min(40, len(scenarios)), progress=progress)
+                           chunk_size=min(40, len(scenarios)), progress=progress,
+                           expert_kwargs=dict(preset.expert_kwargs) or None, noise=preset.demo_noise,
+                           noise_repeats=preset.demo_noise_repeats)
     return DemonstrationDataset(paths.demos).summary()
 
 
@@ -219,6 +268,42 @@ def stage_bc(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any
     return _bc_summary(train_bc(paths.demos, paths.bc("gru"), preset.bc, progress=progress))
 
 
+def final_bc(preset: Preset, paths: RunPaths) -> Path:
+    """The BC policy PPO starts from: the last DAgger round's, else the BC stage's."""
+    if preset.dagger_rounds:
+        return paths.dagger_bc(preset.dagger_rounds) / "policy.ckpt"
+    return paths.bc("gru") / "policy.ckpt"
+
+
+def stage_dagger(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True,
+                 **_: Any) -> dict[str, Any]:
+    """DAgger rounds on top of BC: the student drives, the teacher labels and takes over."""
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.training.bc import train_bc
+    from f1tenth_h2h.training.dataset import DemonstrationDataset
+    from f1tenth_h2h.training.demonstrations import LearnerDriving, collect_demonstrations
+
+    scenarios = load_scenario_set(preset.demo_set)
+    if preset.demo_limit:
+        scenarios = scenarios.subset(preset.demo_limit, seed=0)
+    policy, data, out = paths.bc("gru") / "policy.ckpt", [paths.demos], {}
+    for r in range(1, preset.dagger_rounds + 1):
+        if not policy.is_file():
+            raise TrainingError(f"DAgger round {r} needs the policy {policy}; run the bc stage first")
+        driving = LearnerDriving(str(policy), steer_gap=preset.dagger_steer_gap, speed_gap=preset.dagger_speed_gap,
+                                 hold=preset.dagger_hold)
+        collect_demonstrations(scenarios, paths.dagger_demos(r), expert="lattice", workers=workers,
+                               chunk_size=min(40, len(scenarios)), progress=progress,
+                               expert_kwargs=dict(preset.expert_kwargs) or None, noise=driving, noise_repeats=1,
+                               clean=False)
+        data.append(paths.dagger_demos(r))
+        config = dataclasses.replace(preset.dagger_bc or preset.bc, init_from=str(policy))
+        result = train_bc(data, paths.dagger_bc(r), config, progress=progress)
+        out[f"round_{r}"] = {"demos": DemonstrationDataset(paths.dagger_demos(r)).summary(), **_bc_summary(result)}
+        policy = result.policy_path
+    return out
+
+
 def stage_ablation(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any) -> dict[str, Any]:
     """Behaviour cloning of each ablation variant (and of the LSTM the LSTM PPO run needs)."""
     from f1tenth_h2h.training.bc import train_bc
@@ -234,7 +319,7 @@ def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: An
     """RecurrentPPO fine-tuning from the GRU BC policy (and the LSTM one)."""
     from f1tenth_h2h.training.ppo import finetune_ppo
 
-    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru"), paths.bc("gru") / "policy.ckpt")}
+    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru"), final_bc(preset, paths))}
     if preset.ppo_lstm is not None:
         runs["lstm"] = (dataclasses.replace(preset.ppo_lstm, variant="lstm"), ablation_checkpoint(preset, paths, "lstm"))
     out = {}
@@ -247,12 +332,29 @@ def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: An
     return out
 
 
-def evaluation_agents(preset: Preset, paths: RunPaths) -> dict[str, Any]:
-    """Table label -> agent spec for the comparison tables: Expert, BC, PPO (GRU, LSTM), baselines."""
-    agents: dict[str, Any] = {"Expert": "lattice", "BC": _learned(paths.bc("gru") / "policy.ckpt"),
-                              "PPO": _learned(paths.ppo("gru") / "policy.ckpt")}
+COMPARE_LABELS = ("BC (paper method)", "PPO (paper method)")
+"""Table labels of the compared run's policies (``--compare``)."""
+
+
+def evaluation_agents(preset: Preset, paths: RunPaths, compare: RunPaths | None = None) -> dict[str, Any]:
+    """Table label -> agent spec for the comparison tables: Expert (and our Teacher), BC, PPO
+    (GRU, LSTM), the paper method's BC and PPO of the ``compare`` run folder if given, baselines."""
+    agents: dict[str, Any] = {"Expert": "lattice"}
+    if preset.expert_kwargs:
+        agents["Teacher"] = ("lattice", dict(preset.expert_kwargs))
+    agents["BC"] = _learned(paths.bc("gru") / "policy.ckpt")
+    if preset.dagger_rounds:
+        agents["BC + DAgger"] = _learned(final_bc(preset, paths))
+    agents["PPO"] = _learned(paths.ppo("gru") / "policy.ckpt")
     if preset.ppo_lstm is not None:
         agents["PPO (LSTM)"] = _learned(paths.ppo("lstm") / "policy.ckpt")
+    if compare is not None:
+        for label, path in ((COMPARE_LABELS[0], compare.bc("gru") / "policy.ckpt"),
+                            (COMPARE_LABELS[1], compare.ppo("gru") / "policy.ckpt")):
+            if not path.is_file():
+                raise TrainingError(f"--compare {compare.root}: {path} does not exist; run "
+                                    f"`python recipes/end2race.py --preset quick_paper --stages demos bc ppo` first")
+            agents[label] = _learned(path)
     agents.update(preset.baselines)
     missing = [p for p in (paths.bc("gru") / "policy.ckpt", paths.ppo("gru") / "policy.ckpt") if not p.is_file()]
     if missing:
@@ -261,14 +363,19 @@ def evaluation_agents(preset: Preset, paths: RunPaths) -> dict[str, Any]:
 
 
 def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True,
-                   backend: str | None = None, started: float | None = None) -> dict[str, Any]:
-    """The paper's tables and figures for the trained policies, into ``report/``."""
+                   backend: str | None = None, started: float | None = None,
+                   compare: str | Path | None = None) -> dict[str, Any]:
+    """The paper's tables and figures for the trained policies, into ``report/``.
+
+    ``compare``: another run folder (e.g. of the ``quick_paper`` preset) whose BC and PPO
+    policies join the tables as the paper method's rows, on the same simulator.
+    """
     from f1tenth_h2h.evaluation import report
     from f1tenth_h2h.evaluation.tables import track_scenarios
 
     out = paths.report
     common = dict(workers=workers, progress=progress, backend=backend)
-    agents = evaluation_agents(preset, paths)
+    agents = evaluation_agents(preset, paths, RunPaths(Path(compare)) if compare else None)
     tables = report.comparison_tables(agents, out, tracks=preset.eval_tracks, unseen_tracks=preset.unseen_tracks,
                                       tables=preset.tables, limit=preset.eval_limit,
                                       unseen_limit=preset.unseen_limit, **common)
@@ -293,6 +400,11 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
         candidates = hardest[:40] + others[:: max(1, len(others) // 80)]
         figures["One PPO overtake (GIF)"] = report.overtake_gif(agents["PPO"], candidates, out / "overtake.gif",
                                                                 max_tries=len(candidates))
+    from f1tenth_h2h.evaluation.breakdown import write_breakdown_report
+
+    if (out / "records").is_dir():
+        figures["Failure breakdown (opponent line × speed scale, collision phase)"] = write_breakdown_report(
+            out / "records", out / "breakdown.md")
     wall = time.time() - started if started else None
     notes = (f"Preset `{preset.name}`: {preset.description}. Head-to-head grids: "
              f"{preset.eval_limit or 720} scenarios per track; unseen opponent: {preset.unseen_limit or 240} per "
@@ -302,13 +414,14 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
 
 
 STAGE_FUNCTIONS: dict[str, Callable[..., dict[str, Any]]] = {
-    "demos": stage_demos, "bc": stage_bc, "ablation": stage_ablation, "ppo": stage_ppo, "evaluate": stage_evaluate,
+    "demos": stage_demos, "bc": stage_bc, "dagger": stage_dagger, "ablation": stage_ablation, "ppo": stage_ppo,
+    "evaluate": stage_evaluate,
 }
 
 
 def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[str] = STAGES,
                  workers: int = 2, device: str = "auto", backend: str | None = None,
-                 progress: bool = True) -> dict[str, Any]:
+                 progress: bool = True, compare: str | Path | None = None) -> dict[str, Any]:
     """Run ``stages`` (in pipeline order) of ``preset`` in ``out_dir``; returns the run record.
 
     Each stage resumes what an earlier, interrupted run left; ``pipeline.json`` records the
@@ -334,7 +447,7 @@ def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[
         t0 = time.time()
         kwargs: dict[str, Any] = dict(workers=workers, progress=progress)
         if stage == "evaluate":
-            kwargs.update(backend=backend, started=started)
+            kwargs.update(backend=backend, started=started, compare=compare)
         summary = STAGE_FUNCTIONS[stage](preset, paths, **kwargs)
         record["stages"][stage] = {"seconds": round(time.time() - t0, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                    "summary": summary}

@@ -72,6 +72,13 @@ class PPOConfig:
         value_warmup: first iterations that train only the fresh value head (the actor and
             std frozen), so the first policy updates use advantages of a fitted critic;
             their curve rows are the BC policy's own rollouts, a "before" baseline.
+        warmup_until_ev: if set, the value-only warm-up goes on past ``value_warmup``
+            iterations until an iteration's explained variance reaches this (at most
+            ``max_value_warmup`` iterations in all).
+        max_value_warmup: cap on the warm-up iterations ``warmup_until_ev`` may add.
+        critic_lr_scale: the critic's learning rate as a multiple of ``lr`` (1 = one rate,
+            SB3's and the paper's). The fresh value head fits in a few iterations at a
+            rate far above the BC actor's (`f1tenth_h2h.training.critic_optim`).
         shuffle_scenarios: visit the set in a seeded random order instead of its own. With
             ``n_envs`` smaller than the set, each iteration's block is then a sample of the
             whole track, not one stretch of it (the set is ordered by start position).
@@ -104,6 +111,9 @@ class PPOConfig:
     action_std: tuple[float, float] = (0.05, 0.5)
     learn_std: bool = True
     value_warmup: int = 0
+    warmup_until_ev: float | None = None
+    max_value_warmup: int = 8
+    critic_lr_scale: float = 1.0
     shuffle_scenarios: bool = False
     critic: str = "shared"
     align_episodes: bool = True
@@ -125,6 +135,13 @@ class PPOConfig:
                 _check_int(name, getattr(self, name), 1)
         _check_int("snapshot_every", self.snapshot_every, 0)
         _check_int("value_warmup", self.value_warmup, 0)
+        _check_int("max_value_warmup", self.max_value_warmup, 0)
+        if not (isinstance(self.critic_lr_scale, (int, float)) and math.isfinite(self.critic_lr_scale)
+                and self.critic_lr_scale > 0):
+            raise TrainingError(f"PPOConfig.critic_lr_scale must be a positive number, got {self.critic_lr_scale!r}")
+        if self.warmup_until_ev is not None and not (isinstance(self.warmup_until_ev, (int, float))
+                                                     and -1.0 <= self.warmup_until_ev <= 1.0):
+            raise TrainingError(f"PPOConfig.warmup_until_ev must be None or in [-1, 1], got {self.warmup_until_ev!r}")
         _check_int("seed", self.seed, 0)
         for name in ("lr", "clip_range", "max_grad_norm"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
@@ -344,6 +361,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     from f1tenth_h2h.envs.vec_env import H2HVecEnv
     from f1tenth_h2h.policies.sb3_policy import recurrent_ppo_from_network
     from f1tenth_h2h.track.lookup import load_track
+    from f1tenth_h2h.training.critic_optim import use_critic_learning_rate
     from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
 
     config = config or PPOConfig()
@@ -395,6 +413,8 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
             max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
             seed=config.seed, device=device, verbose=0,
         )
+    if config.critic_lr_scale != 1.0 and not done:  # a resumed model brings its two groups along
+        use_critic_learning_rate(model, config.critic_lr_scale)
     use_episode_spanning_buffer(model)  # sequences run across episode starts: no 4x padding after crashes
     model.set_logger(_logger(out))
     rows = [r for r in read_curve(curve_path) if r["iteration"] <= done]  # curve may be one row ahead
@@ -414,7 +434,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
                 model._last_episode_starts = np.ones(n_envs, dtype=bool)
                 fresh = True
             stats.begin(fresh=fresh)
-            _train_actor(model, done >= config.value_warmup, config.learn_std)
+            _train_actor(model, _actor_trains(config, rows, done), config.learn_std)
             model.learn(steps_per_iter, callback=callback, reset_num_timesteps=False, log_interval=None,
                         progress_bar=False)
             t1 = time.perf_counter()
@@ -440,6 +460,16 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     return PPOResult(out_dir=out, policy_path=policy_path, model_path=model_path, curve_path=curve_path,
                      iterations=done, iterations_this_run=done - start_done, timesteps=int(model.num_timesteps),
                      last=rows[-1] if rows else {})
+
+
+def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) -> bool:
+    """Whether iteration ``done + 1`` updates the actor, or is still a value-only warm-up."""
+    if done < config.value_warmup:
+        return False
+    if config.warmup_until_ev is None or done >= config.max_value_warmup:
+        return True
+    # the warm-up ends once an iteration's critic explained enough of the returns, and stays ended
+    return any(r["explained_variance"] >= config.warmup_until_ev for r in rows[:done])
 
 
 def _train_actor(model, actor: bool, std: bool) -> None:
