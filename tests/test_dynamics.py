@@ -116,21 +116,46 @@ def test_matches_f1tenth_gym_reference():
     assert v.max() > 11.9 and v.min() < -0.39 and np.any(np.abs(v[800:]) < 0.5)
 
 
+COMMONROAD_CAR = VehicleParams(
+    mu=1.0489, C_Sf=21.92 / 1.0489, C_Sr=21.92 / 1.0489,
+    lf=0.3048 * 3.793293, lr=0.3048 * 4.667707, h=0.3048 * 2.01355,
+    m=4.4482216152605 / 0.3048 * 74.91452, I=4.4482216152605 * 0.3048 * 1321.416,
+    s_min=-1.066, s_max=1.066, sv_min=-0.4, sv_max=0.4, v_min=-13.6,
+    v_max=50.8, v_switch=7.319, a_max=11.5)
+"""The full-size car (CommonRoad's vehicle 1, Ford Escort) of CommonRoad's and the gym's
+``test_derivatives``."""
+
+
 def test_commonroad_derivatives_known_values():
     """The CommonRoad/gym unit test's ground-truth ST derivatives (dynamic_models.py,
     ``DynamicsTest.test_derivatives``: a full-size car, v = 15.72 m/s > v_switch so the
     commanded 0.63·g is cut to a_max·v_switch/v = 5.3537)."""
-    cr = VehicleParams(mu=1.0489, C_Sf=21.92 / 1.0489, C_Sr=21.92 / 1.0489,
-                       lf=0.3048 * 3.793293, lr=0.3048 * 4.667707, h=0.3048 * 2.01355,
-                       m=4.4482216152605 / 0.3048 * 74.91452, I=4.4482216152605 * 0.3048 * 1321.416,
-                       s_min=-1.066, s_max=1.066, sv_min=-0.4, sv_max=0.4, v_min=-13.6,
-                       v_max=50.8, v_switch=7.319, a_max=11.5)
+    cr = COMMONROAD_CAR
     x_st = [2.0233348142065677, 0.0041907137716636, 0.0197545248559617, 15.7216236334290116,
             0.0025857914776859, 0.0529001056654038, 0.0033012170610298]
     f_st_gt = [15.7213512030862397, 0.0925527979719355, 0.1500000000000000, 5.3536773276413925,
                0.0529001056654038, 0.6435589397748606, 0.0313297971641291]
     f = d.derivatives(np.array(x_st), 0.15, 0.63 * 9.81, cr.to_array())
     np.testing.assert_allclose(f, f_st_gt, rtol=0, atol=1e-12)
+
+
+def test_commonroad_ks_derivatives_known_values():
+    """CommonRoad's published KS vectors (``test_derivatives``: ``x_ks``, ``u = [0.15,
+    0.63·g]``, ``f_ks_gt``), as in the gym's copy of that test: v = 16.35 m/s > v_switch
+    cuts the acceleration to a_max·v_switch/v = 5.1464."""
+    x_ks = [3.9579422297936526, 0.0391650102771405, 0.0378491427211811, 16.3546957860883566,
+            0.0294717351052816]
+    f_ks_gt = [16.3475935934250209, 0.4819314886013121, 0.1500000000000000, 5.1464424102339752,
+               0.2401426578627629]
+    f = d.ks_derivatives(np.array(x_ks), 0.15, 0.63 * 9.81, COMMONROAD_CAR.to_array())
+    assert f.shape == (d.KS_STATE_DIM,)
+    np.testing.assert_allclose(f, f_ks_gt, rtol=0, atol=1e-12)
+    # the ST model's kinematic regime (|v| < 0.5) has the same first five terms
+    x = np.array([1.0, 2.0, 0.2, 0.3, 0.7, 0.0, 0.0])
+    np.testing.assert_array_equal(d.derivatives(x, 0.5, 1.0, P.to_array())[:5],
+                                  d.ks_derivatives(x[:5], 0.5, 1.0, P.to_array()))
+    with pytest.raises(SimulationError, match=re.escape("state must have shape (5,), got (7,)")):
+        d.ks_derivatives(x, 0.0, 0.0, P.to_array())
 
 
 # --------------------------------------------------------------------------- longitudinal

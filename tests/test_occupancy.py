@@ -25,12 +25,24 @@ def meta(**kw) -> MapMeta:
 def test_from_image_map_server_rule_and_row_order():
     # top image row is the highest y; dark pixels are occupied
     image = np.array([[0, 255, 140], [255, 255, 141]], dtype=np.uint8)
-    occ = OccupancyMap.from_image(image, meta())
+    occ = OccupancyMap.from_image(image, meta(), rule="map_server")
     # (255-140)/255 = 0.451 > 0.45 occupied; (255-141)/255 = 0.447 free
     np.testing.assert_array_equal(occ.occupied, [[False, False, False], [True, False, True]])
-    neg = OccupancyMap.from_image(image, meta(negate=True))
+    neg = OccupancyMap.from_image(image, meta(negate=True), rule="map_server")
     np.testing.assert_array_equal(neg.occupied, [[True, True, True], [False, True, True]])
     assert occ.extent == (10.0, 11.5, -2.0, -1.0)
+
+
+def test_from_image_defaults_to_the_gym_rule():
+    """The F1TENTH gym: grey <= 128 is a wall, whatever occupied_thresh says; grey 140,
+    a wall for map_server at 0.45, is free."""
+    image = np.array([[0, 128, 129], [140, 255, 127]], dtype=np.uint8)
+    occ = OccupancyMap.from_image(image, meta())
+    np.testing.assert_array_equal(occ.occupied, [[False, False, True], [True, True, False]])
+    neg = OccupancyMap.from_image(image, meta(negate=True))  # 255 - v <= 128
+    np.testing.assert_array_equal(neg.occupied, [[True, True, True], [False, True, True]])
+    with pytest.raises(TrackError, match=re.escape("rule must be one of ('gym', 'map_server'), got 'ros'")):
+        OccupancyMap.from_image(image, meta(), rule="ros")
 
 
 def test_is_occupied_cells_outside_and_nan():
@@ -172,3 +184,26 @@ def test_austin_walls():
     walls = occ.wall_segments()
     assert 2000 < len(walls) < 20000
     _check_on_pixel_boundary(occ, walls)
+
+
+@pytest.mark.paper_tracks
+@pytest.mark.skipif(not PAPER, reason="set F1TENTH_H2H_TRACKS to the paper tracks folder")
+def test_austin_gym_binarisation():
+    """Austin is anti-aliased: the gym's rule (grey <= 128) is what the gym's scan
+    simulator sees, and it has fewer wall pixels than map_server's grey <= 140."""
+    from PIL import Image
+
+    yaml_path = Path(PAPER) / "Austin" / "Austin_map.yaml"
+    grey = np.asarray(Image.open(yaml_path.with_name("Austin_map.png")).convert("L"))
+    gym = OccupancyMap.from_yaml(yaml_path)
+    np.testing.assert_array_equal(gym.occupied, np.flipud(grey <= 128))
+    ros = OccupancyMap.from_yaml(yaml_path, rule="map_server")
+    assert ros.occupied.sum() > gym.occupied.sum()
+    assert not (gym.occupied & ~ros.occupied).any()
+    from f1tenth_h2h.track.lookup import load_track
+
+    folder = yaml_path.parent
+    np.testing.assert_array_equal(load_track(folder).occupancy.occupied, gym.occupied)
+    np.testing.assert_array_equal(load_track(folder, wall_rule="map_server").occupancy.occupied, ros.occupied)
+    with pytest.raises(TrackError, match=re.escape("wall_rule must be one of ('gym', 'map_server'), got 'ros'")):
+        load_track(folder, wall_rule="ros")

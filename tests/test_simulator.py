@@ -1,12 +1,16 @@
 """The assembled simulator: stages together, determinism, views, resets, bad input."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.sim.lidar import LidarConfig
-from f1tenth_h2h.sim.simulator import CAR, DIVERGED, NO_COLLISION, WALL, SimConfig, Simulator
+from f1tenth_h2h.sim.simulator import (
+    CAR, DIVERGED, NO_COLLISION, SLIP_LIMIT, SPEED_MARGIN, WALL, YAW_RATE_LIMIT, SimConfig, Simulator,
+)
 
 # A straight corridor 2.2 m wide along +x: walls at y = ±1.1, map free in between.
 RES = 0.05
@@ -142,3 +146,98 @@ def test_gym_rates_run():
     # 1 s at a = a_max would be 9.5 m/s; the target caps the speed at 1 m/s
     assert r.state[0, 0, 3] == pytest.approx(1.0, abs=0.02)
     assert sim.time[0] == pytest.approx(1.0)
+
+
+# --------------------------------------------------------------------------- steering delay
+@pytest.mark.parametrize("physics_dt", [0.005, 0.0025, 0.025])
+def test_steer_delay_is_in_seconds(physics_dt):
+    """The gym's 20 ms whatever the physics step: a step command of 0.3 rad at rest
+    leaves δ at 0 for 0.02 s, then δ moves at sv_max = 3.2 rad/s, so after one
+    0.025 s control step δ = 3.2 · 0.005 = 0.016 (before: 2 physics steps, 0.048 at
+    0.005 s). A physics step that does not divide 0.02 s is refused."""
+    if physics_dt == 0.025:
+        with pytest.raises(SimulationError, match=re.escape(
+                "steer_delay (0.02 s) must be a whole multiple of physics_dt (0.025 s), got 0.8 physics steps")):
+            SimConfig(physics_dt=physics_dt)
+        return
+    cfg = SimConfig(physics_dt=physics_dt)
+    assert cfg.steer_delay_steps == round(0.02 / physics_dt)
+    sim = make(1, physics_dt=physics_dt)
+    sim.reset(poses(1))
+    a = np.zeros((1, 2, 2))
+    a[0, 0, 0] = 0.3
+    res = sim.step(a)
+    assert res.state[0, 0, 2] == pytest.approx(3.2 * 0.005, abs=1e-9)
+
+
+def test_steer_delay_gym_rates_and_bad_values():
+    assert SimConfig(control_dt=0.01, physics_dt=0.01).steer_delay_steps == 2  # the gym's buffer
+    assert SimConfig(steer_delay=0.0).steer_delay_steps == 0
+    with pytest.raises(SimulationError, match=re.escape(
+            "steer_delay must be a number of seconds in [0, 1.0] (the gym's is 0.02), got 2")):
+        SimConfig(steer_delay=2)  # a count of steps, not seconds
+    with pytest.raises(SimulationError, match="whole multiple of physics_dt"):
+        SimConfig(steer_delay=0.013)
+
+
+# --------------------------------------------------------------------------- divergence
+def open_field(n, **cfg):
+    """A wall-free 200 m square: nothing but the dynamics can end a run."""
+    return Simulator(np.zeros((0, 4)), np.zeros((400, 400), bool), 0.5, (-100.0, -100.0), n,
+                     config=SimConfig(collisions=False, beam_stride=8, threads=1, **cfg), seed=3)
+
+
+def _sound(state):
+    return (np.isfinite(state).all()
+            and np.abs(state[..., 5]).max() <= YAW_RATE_LIMIT
+            and np.abs(state[..., 6]).max() <= SLIP_LIMIT
+            and np.abs(state[..., 3]).max() <= 20.0 + SPEED_MARGIN)
+
+
+def test_reversing_with_steer_diverges_at_once():
+    """Reversing turns the linear-tyre slip dynamics unstable (yaw rate 3e198 before);
+    the first step past the bounds is reported as diverged and the car is stopped."""
+    sim = open_field(1)  # a raw simulator reverses down to the gym's -5 m/s
+    assert sim.config.speed_limits == (-5.0, 17.9)
+    sim.reset(np.zeros((1, 2, 3)))
+    a = np.zeros((1, 2, 2))
+    a[0, :, 1] = -5.0
+    a[0, 0, 0] = 0.3
+    codes = []
+    for _ in range(100):
+        res = sim.step(a)
+        assert _sound(res.state) and np.isfinite(res.scans).all() and np.isfinite(res.lat_acc).all()
+        codes.append(res.collision[0].copy())
+    codes = np.array(codes)
+    first = np.flatnonzero(codes[:, 0] == DIVERGED)
+    assert first.size and first[0] < 10
+    assert (codes[:, 1] == NO_COLLISION).all()  # reversing straight is sound
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_random_actions_never_give_absurd_states(limited):
+    """Random commands, each held 0.2 s (before: 1e170 states in most worlds)."""
+    rng = np.random.default_rng(0)
+    sim = open_field(8, friction_limited=limited)
+    sim.reset(np.zeros((8, 2, 3)) + [[[0.0, -2.0, 0.0], [0.0, 2.0, 0.0]]])
+    diverged = 0
+    for k in range(120):
+        if k % 8 == 0:
+            a = np.stack([rng.uniform(-0.42, 0.42, (8, 2)), rng.uniform(-5.0, 17.9, (8, 2))], axis=-1)
+        res = sim.step(a)
+        assert _sound(res.state) and np.isfinite(res.scans).all()
+        diverged += int((res.collision == DIVERGED).sum())
+    assert diverged > 0
+
+
+def test_min_speed_option():
+    sim = open_field(1, min_speed=0.0)
+    sim.reset(np.zeros((1, 2, 3)))
+    a = np.zeros((1, 2, 2))
+    a[..., 1] = -5.0
+    for _ in range(40):
+        res = sim.step(a)
+    assert res.state[0, :, 3].min() >= 0.0 and (res.collision == NO_COLLISION).all()
+    assert SimConfig(min_speed=-2.0).speed_limits == (-2.0, 17.9)
+    with pytest.raises(SimulationError, match=re.escape("min_speed must be None or a speed in [-5.0, 17.9) m/s, got -6")):
+        SimConfig(min_speed=-6)

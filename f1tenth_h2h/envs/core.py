@@ -8,7 +8,7 @@ three env classes only translate this to their APIs, so they cannot disagree.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,10 @@ from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, Sim
 EGO, OPPONENT = 0, 1
 FRENET_WINDOW = 6.0
 """Metres searched around the last known arc length when tracking a car's Frenet s."""
+RL_MIN_SPEED = 0.0
+"""Lowest speed command [m/s] in the envs and evaluation when ``SimConfig.min_speed`` is
+None: no reversing, whose linear-tyre dynamics diverge (the raw simulator keeps the
+gym's −5). Set ``SimConfig(min_speed=-5.0)`` to allow it."""
 
 
 def start_poses(track, scenario) -> np.ndarray:
@@ -69,7 +73,7 @@ class HeadToHeadWorlds:
     Args:
         track: a `f1tenth_h2h.track.Track`.
         n_worlds: number of worlds.
-        sim_config: simulator rates and options.
+        sim_config: simulator rates and options (``min_speed`` None becomes `RL_MIN_SPEED`).
         params: vehicle parameters (see `Simulator`).
         reward: reward coefficients.
         seed: seeds the simulator's noise.
@@ -87,7 +91,10 @@ class HeadToHeadWorlds:
     ) -> None:
         self.track = track
         self.n_worlds = n_worlds
-        self.sim = Simulator.from_track(track, n_worlds, config=sim_config, params=params, seed=seed)
+        cfg = sim_config or SimConfig()
+        if cfg.min_speed is None:
+            cfg = replace(cfg, min_speed=RL_MIN_SPEED)
+        self.sim = Simulator.from_track(track, n_worlds, config=cfg, params=params, seed=seed)
         self.reward = reward or RewardConfig()
         self.scenarios: list[Any] = [None] * n_worlds
         z2 = np.zeros((n_worlds, N_CARS))

@@ -7,7 +7,9 @@ exactly as the gym's ``RaceCar.update_pose`` (f1tenth_gym v0.2.1, RK4 integrator
 1. **Steering delay**: the commanded steer goes into a FIFO of ``steer_delay``
    entries and the entry pushed ``steer_delay`` physics steps ago comes out
    (the gym's ``steer_buffer`` of size 2; a zero-filled buffer gives the gym's
-   "steer 0 for the first two steps").
+   "steer 0 for the first two steps"). Here the delay is a count of physics steps;
+   `f1tenth_h2h.sim.simulator.SimConfig` defines it in seconds (the gym's 0.02 s)
+   and derives the count from its physics step.
 2. **Controller** (gym ``pid``), evaluated once per physics step from the state at
    its start: bang-bang steering velocity ``±sv_max`` toward the delayed target
    (dead band 1e-4 rad); acceleration ``kp·(v_target − v)`` with
@@ -68,15 +70,18 @@ from f1tenth_h2h.sim.params import (
 )
 
 __all__ = [
-    "X", "Y", "DELTA", "V", "YAW", "YAW_RATE", "BETA", "STATE_DIM",
+    "X", "Y", "DELTA", "V", "YAW", "YAW_RATE", "BETA", "STATE_DIM", "KS_STATE_DIM",
     "G", "KINEMATIC_SPEED", "STEER_DEAD_BAND",
-    "step_worlds", "step_worlds_kernel", "step_car", "derivatives", "make_steer_buffer",
+    "step_worlds", "step_worlds_kernel", "step_car", "derivatives", "ks_derivatives",
+    "make_steer_buffer",
     "steering_constraint", "accl_constraints", "speed_steer_controller",
 ]
 
 X, Y, DELTA, V, YAW, YAW_RATE, BETA = range(7)
 """Indices into the last axis of a state array."""
 STATE_DIM = 7
+KS_STATE_DIM = 5
+"""Length of a kinematic single-track state ``[x, y, δ, v, ψ]`` (`ks_derivatives`)."""
 
 G = 9.81
 """Gravity [m/s²] (the gym's value)."""
@@ -148,6 +153,20 @@ def speed_steer_controller(speed: float, steer: float, current_speed: float,
 
 # --------------------------------------------------------------------------- model
 @njit(cache=True)
+def _ks_terms(delta, v, yaw, sv, a, lwb):
+    """Kinematic single-track right-hand side for constrained inputs (gym ``vehicle_dynamics_ks``)."""
+    return (v * math.cos(yaw), v * math.sin(yaw), sv, a, v / lwb * math.tan(delta))
+
+
+@njit(cache=True)
+def _rhs_ks(s, sv_cmd, a_cmd, p):
+    """KS right-hand side for a 5-state tuple ``s`` and unconstrained inputs."""
+    sv = steering_constraint(s[2], sv_cmd, p[S_MIN], p[S_MAX], p[SV_MIN], p[SV_MAX])
+    a = accl_constraints(s[3], a_cmd, p[V_SWITCH], p[A_MAX], p[V_MIN], p[V_MAX])
+    return _ks_terms(s[2], s[3], s[4], sv, a, p[LF] + p[LR])
+
+
+@njit(cache=True)
 def _rhs(s, sv_cmd, a_cmd, p, friction_limited):
     """Right-hand side for a state tuple ``s`` (7 floats) and unconstrained inputs."""
     delta = s[2]
@@ -168,7 +187,8 @@ def _rhs(s, sv_cmd, a_cmd, p, friction_limited):
     g = G
     if abs(v) < KINEMATIC_SPEED:
         lwb = lf + lr
-        return (v * math.cos(yaw), v * math.sin(yaw), sv, a, v / lwb * math.tan(delta),
+        k = _ks_terms(delta, v, yaw, sv, a, lwb)
+        return (k[0], k[1], k[2], k[3], k[4],
                 a / lwb * math.tan(delta) + v / (lwb * math.cos(delta) ** 2) * sv, 0.0)
     if friction_limited:
         L = lr + lf
@@ -365,15 +385,34 @@ def step_car(state: np.ndarray, target_steer: float, target_speed: float, params
     return float(lat[0, 0])
 
 
-def derivatives(state: np.ndarray, steering_velocity: float, acceleration: float,
-                params: np.ndarray, friction_limited: bool = False) -> np.ndarray:
-    """``(7,)`` state derivative for one car, inputs constrained as in every RK4 stage."""
+def _one_car(state: np.ndarray, params: np.ndarray, dim: int) -> tuple[tuple, np.ndarray]:
+    """A state as a tuple of ``dim`` floats and a params row, both checked."""
     s = np.asarray(state, dtype=np.float64)
-    if s.shape != (STATE_DIM,):
-        raise SimulationError(f"state must have shape ({STATE_DIM},), got {s.shape}")
+    if s.shape != (dim,):
+        raise SimulationError(f"state must have shape ({dim},), got {s.shape}")
     p = np.ascontiguousarray(params, dtype=np.float64)
     if p.shape != (N_PARAMS,):
         raise SimulationError(f"params must have shape ({N_PARAMS},), got {p.shape}")
-    t = (s[0], s[1], s[2], s[3], s[4], s[5], s[6])
-    f = _rhs(t, float(steering_velocity), float(acceleration), p, bool(friction_limited))
-    return np.array(f)
+    return tuple(float(v) for v in s), p
+
+
+def derivatives(state: np.ndarray, steering_velocity: float, acceleration: float,
+                params: np.ndarray, friction_limited: bool = False) -> np.ndarray:
+    """``(7,)`` ST state derivative for one car, inputs constrained as in every RK4 stage."""
+    t, p = _one_car(state, params, STATE_DIM)
+    return np.array(_rhs(t, float(steering_velocity), float(acceleration), p, bool(friction_limited)))
+
+
+def ks_derivatives(state: np.ndarray, steering_velocity: float, acceleration: float,
+                   params: np.ndarray) -> np.ndarray:
+    """``(5,)`` derivative of the kinematic single-track (KS) model for one car.
+
+    CommonRoad's ``vehicleDynamics_KS`` as the gym has it: state ``[x, y, δ, v, ψ]``,
+    ``ẋ = v cos ψ, ẏ = v sin ψ, δ̇ = v_δ, v̇ = a, ψ̇ = v tan δ / (lf + lr)``, with
+    ``v_δ`` and ``a`` constrained as in `derivatives`. The ST model uses these
+    terms below `KINEMATIC_SPEED`; on its own the KS model is the usual planning model.
+    ``params`` is a ``(P,)`` row (`VehicleParams.to_array`); only the wheelbase and
+    the actuator limits matter.
+    """
+    t, p = _one_car(state, params, KS_STATE_DIM)
+    return np.array(_rhs_ks(t, float(steering_velocity), float(acceleration), p))

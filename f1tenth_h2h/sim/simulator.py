@@ -13,6 +13,7 @@ a change of data, not code.
 """
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -23,7 +24,7 @@ from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
 from f1tenth_h2h.sim import collisions, dynamics, lidar
 from f1tenth_h2h.sim.lidar import LidarConfig
-from f1tenth_h2h.sim.params import LENGTH, WIDTH, VehicleParams, stack_params
+from f1tenth_h2h.sim.params import LENGTH, V_MAX, V_MIN, WIDTH, VehicleParams, stack_params
 from f1tenth_h2h.sim.segment_grid import SegmentGrid
 
 N_CARS = 2
@@ -32,13 +33,28 @@ COLLISION_KINDS = {NO_COLLISION: None, WALL: "wall", CAR: "car", DIVERGED: "dive
 """Codes of `StepResult.collision` and the kind names reported to users.
 
 ``diverged``: the linear-tyre model blew up (it can, as in the F1TENTH gym, e.g. when
-braking hard in a turn); the car is put back at its last finite state, stopped, and
-the step counts as a crash so the episode ends cleanly instead of spreading NaN."""
+braking hard in a turn or driving backwards, where its slip dynamics are unstable): a
+state that is not finite or is beyond what the car can do (`YAW_RATE_LIMIT`, `SLIP_LIMIT`, speed
+outside ``[v_min, v_max]`` by more than `SPEED_MARGIN`). The
+car is put back at its last sound state, stopped, and the step counts as a crash, so
+the episode ends cleanly and no absurd number reaches an observation."""
+
+YAW_RATE_LIMIT = 20.0
+"""|yaw rate| [rad/s] beyond which a state counts as diverged (over 3 turns a second).
+Pure pursuit racing on Austin peaks at 9.1 rad/s; a runaway of the
+linear-tyre model passes any such bound within a few steps."""
+SLIP_LIMIT = math.pi
+"""|slip angle β| [rad] beyond which a state counts as diverged: past π the car's
+motion has turned all the way round its heading (racing peaks at 0.72 rad; a
+friction-limited spin-out settles near 2.3 rad)."""
+SPEED_MARGIN = 1.0
+"""m/s a speed may pass ``v_min``/``v_max`` (RK4 overshoot) before it counts as diverged."""
+
+MAX_STEER_DELAY = 1.0
+"""Seconds; a longer steering delay is refused as surely a count of steps, not seconds."""
 
 PARALLEL_MIN_WORLDS = 8
 """Below this many worlds the kernels run on one thread (see `SimConfig.threads`)."""
-
-SPEED_LIMITS = (SPEED_MIN, SPEED_MAX)
 
 
 @dataclass(frozen=True)
@@ -48,7 +64,13 @@ class SimConfig:
     Args:
         control_dt: seconds between actions and scans (40 Hz by default).
         physics_dt: RK4 step; ``control_dt`` must be a whole multiple of it.
-        steer_delay: steering command delay in physics steps (the gym's buffer: 2).
+        steer_delay: steering command delay in seconds (the gym's 2 steps of 0.01 s =
+            0.02 s); a whole multiple of ``physics_dt`` (``steer_delay_steps`` physics
+            steps are buffered), at most `MAX_STEER_DELAY`.
+        min_speed: lowest speed command in m/s; lower commands are raised to it.
+            ``None``: the gym's −5 m/s (reverse) in a raw `Simulator`, 0 in the
+            head-to-head envs and evaluation (`f1tenth_h2h.envs.core.RL_MIN_SPEED`),
+            where reversing only drives the linear-tyre model into divergence.
         friction_limited: cap tyre forces at mu·g (default: the gym's linear tyres).
         lidar: beam layout, range, noise and dropout of the scanner.
         beam_stride: compute every ``beam_stride``-th beam only (8 → 180 of 1440 beams).
@@ -61,7 +83,8 @@ class SimConfig:
 
     control_dt: float = 0.025
     physics_dt: float = 0.005
-    steer_delay: int = 2
+    steer_delay: float = 0.02
+    min_speed: float | None = None
     friction_limited: bool = False
     lidar: LidarConfig = field(default_factory=LidarConfig)
     beam_stride: int = 1
@@ -78,8 +101,24 @@ class SimConfig:
             raise SimulationError(
                 f"control_dt ({self.control_dt}) must be a whole multiple of physics_dt ({self.physics_dt})"
             )
-        if self.steer_delay < 0:
-            raise SimulationError(f"steer_delay must be >= 0 physics steps, got {self.steer_delay}")
+        delay = self.steer_delay
+        if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not 0 <= delay <= MAX_STEER_DELAY:
+            raise SimulationError(
+                f"steer_delay must be a number of seconds in [0, {MAX_STEER_DELAY}] (the gym's is 0.02), "
+                f"got {delay!r}"
+            )
+        steps = delay / self.physics_dt
+        if abs(steps - round(steps)) > 1e-6:
+            raise SimulationError(
+                f"steer_delay ({delay} s) must be a whole multiple of physics_dt ({self.physics_dt} s), "
+                f"got {steps:.3g} physics steps"
+            )
+        low = self.min_speed
+        if low is not None and (isinstance(low, bool) or not isinstance(low, (int, float))
+                                or not SPEED_MIN <= low < SPEED_MAX):
+            raise SimulationError(
+                f"min_speed must be None or a speed in [{SPEED_MIN}, {SPEED_MAX}) m/s, got {low!r}"
+            )
         if self.beam_stride < 1 or self.lidar.n_beams % self.beam_stride:
             raise SimulationError(
                 f"beam_stride must divide n_beams={self.lidar.n_beams}, got {self.beam_stride}"
@@ -89,6 +128,16 @@ class SimConfig:
     def n_substeps(self) -> int:
         """Physics steps per control step."""
         return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def steer_delay_steps(self) -> int:
+        """Physics steps of steering delay: ``steer_delay / physics_dt``."""
+        return int(round(self.steer_delay / self.physics_dt))
+
+    @property
+    def speed_limits(self) -> tuple[float, float]:
+        """``(lowest, highest)`` speed command in m/s (``min_speed`` None: the gym's −5)."""
+        return (SPEED_MIN if self.min_speed is None else float(self.min_speed), SPEED_MAX)
 
     @property
     def n_beams(self) -> int:
@@ -107,7 +156,7 @@ class StepResult:
     Attributes:
         state: ``(N, 2, 7)`` car states ``[x, y, δ, v, ψ, r, β]``.
         scans: ``(N, 2, B)`` float32 ranges in metres.
-        collision: ``(N, 2)`` int8 collision code per car (0 none, 1 wall, 2 car).
+        collision: ``(N, 2)`` int8 collision code per car (0 none, 1 wall, 2 car, 3 diverged).
         lat_acc: ``(N, 2)`` peak |lateral acceleration| in this step, m/s².
     """
 
@@ -163,7 +212,7 @@ class Simulator:
         self._beams = self.config.lidar.beam_view(self.config.beam_stride)
         n, b = self.n_worlds, self.config.n_beams
         self.state = np.zeros((n, N_CARS, dynamics.STATE_DIM))
-        self.steer_buffer = np.zeros((n, N_CARS, max(self.config.steer_delay, 1)))
+        self.steer_buffer = dynamics.make_steer_buffer(n, self.config.steer_delay_steps)
         self.time = np.zeros(n)
         self.peak_lat_acc = np.zeros((n, N_CARS))
         self._targets = np.zeros((n, N_CARS, 2))
@@ -230,16 +279,16 @@ class Simulator:
 
         Args:
             actions: ``(N, 2, 2)`` ``(steer [rad], speed [m/s])`` per car; clipped to
-                steer ±0.4189 and speed [-5, 17.9].
+                steer ±0.4189 and speed ``config.speed_limits`` (default [-5, 17.9]).
         """
         self._check_actions(actions)
         np.clip(actions[..., 0], -STEER_LIMIT, STEER_LIMIT, out=self._targets[..., 0])
-        np.clip(actions[..., 1], *SPEED_LIMITS, out=self._targets[..., 1])
+        np.clip(actions[..., 1], *self.config.speed_limits, out=self._targets[..., 1])
         cfg = self.config
         self._previous[:] = self.state
         with numba_threads(self._threads):
             dynamics.step_worlds(
-                self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay,
+                self.state, self._targets, self.params, self.steer_buffer, cfg.steer_delay_steps,
                 cfg.physics_dt, cfg.n_substeps, cfg.friction_limited, self._lat_acc,
             )
             diverged = self._recover_diverged()
@@ -250,9 +299,22 @@ class Simulator:
         self.time += cfg.control_dt
         return self._result()
 
+    def diverged(self) -> np.ndarray:
+        """``(N, 2)`` bool: cars whose state is not finite or beyond the car's bounds
+        (`YAW_RATE_LIMIT`, `SLIP_LIMIT`, speed past its limits by `SPEED_MARGIN`)."""
+        s = self.state
+        v = s[..., dynamics.V]
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(s).all(axis=2)
+            bad |= ~(np.abs(s[..., dynamics.YAW_RATE]) <= YAW_RATE_LIMIT)
+            bad |= ~(np.abs(s[..., dynamics.BETA]) <= SLIP_LIMIT)
+            bad |= ~(v <= self.params[..., V_MAX] + SPEED_MARGIN)
+            bad |= ~(v >= self.params[..., V_MIN] - SPEED_MARGIN)
+        return bad
+
     def _recover_diverged(self) -> np.ndarray | None:
-        """Cars whose state is no longer finite: restore their last state, stopped."""
-        bad = ~np.isfinite(self.state).all(axis=2)
+        """Diverged cars (`diverged`): restore their last state, stopped."""
+        bad = self.diverged()
         if not bad.any():
             return None
         self.state[bad] = self._previous[bad]

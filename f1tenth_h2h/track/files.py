@@ -35,7 +35,9 @@ class MapMeta:
         resolution: metres per pixel (> 0).
         origin: ``(x, y, yaw)`` of the bottom-left pixel's corner in the world frame.
         negate: whether white means occupied.
-        occupied_thresh: a pixel is occupied when its occupancy probability exceeds this.
+        occupied_thresh: a pixel is occupied when its occupancy probability exceeds this
+            (used by the ``"map_server"`` wall rule only; the default ``"gym"`` rule is
+            grey <= 128, see `f1tenth_h2h.track.occupancy.OccupancyMap.from_image`).
         free_thresh: below this a pixel is free (kept for completeness; walls use
             ``occupied_thresh`` only, so "unknown" pixels count as free).
     """
@@ -218,11 +220,13 @@ def find_track_file(directory: Path, name: str, suffix: str) -> Path | None:
     return matches[0] if len(matches) == 1 else None
 
 
-def load_track_dir(directory: str | Path, name: str | None = None) -> "Track":
+def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: str = "gym") -> "Track":
     """Build a :class:`Track` from one track folder (the raceline file is optional).
 
     The centerline CSV points are fitted by a closed spline (``ClosedCurve``); the
-    widths are interpolated to the spline's samples by arc length.
+    widths are interpolated to the spline's samples by arc length. ``wall_rule``
+    binarises the map image: ``"gym"`` (grey <= 128 is a wall, as the F1TENTH gym) or
+    ``"map_server"`` (the YAML's ``occupied_thresh``); see `OccupancyMap.from_image`.
     """
     from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.occupancy import OccupancyMap
@@ -240,7 +244,7 @@ def load_track_dir(directory: str | Path, name: str | None = None) -> "Track":
         raise TrackNotFoundError(f"{directory}: no centerline CSV ({name}_centerline.csv)")
     raceline_path = find_track_file(directory, name, "_raceline.csv")
 
-    occupancy = OccupancyMap.from_yaml(yaml_path)
+    occupancy = OccupancyMap.from_yaml(yaml_path, wall_rule)
     xy, w_right, w_left = read_centerline_csv(csv_path)
     if np.hypot(*(xy[0] - xy[-1])) < 1e-9:  # a closing duplicate of the first point
         xy, w_right, w_left = xy[:-1], w_right[:-1], w_left[:-1]

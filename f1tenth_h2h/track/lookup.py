@@ -36,8 +36,9 @@ import warnings
 from pathlib import Path
 from typing import Mapping
 
-from f1tenth_h2h.errors import DownloadError, TrackNotFoundError
+from f1tenth_h2h.errors import DownloadError, TrackError, TrackNotFoundError
 from f1tenth_h2h.track.files import load_track_dir
+from f1tenth_h2h.track.occupancy import WALL_RULES
 from f1tenth_h2h.track.procedural import PREFIX, generate_procedural_track
 from f1tenth_h2h.track.track import Track
 
@@ -169,8 +170,8 @@ def _locate(name: str, directory: str | Path | None) -> tuple[Path | None, list[
 
 # --- loading ----------------------------------------------------------------------------
 @functools.lru_cache(maxsize=16)
-def _load_dir_cached(path: str, name: str) -> Track:
-    return load_track_dir(path, name=name)
+def _load_dir_cached(path: str, name: str, wall_rule: str = "gym") -> Track:
+    return load_track_dir(path, name=name, wall_rule=wall_rule)
 
 
 @functools.lru_cache(maxsize=64)
@@ -195,7 +196,8 @@ def _parse_seed(name: str) -> int:
 
 
 def load_track(
-    name_or_path: str | os.PathLike, *, directory: str | os.PathLike | None = None, download: bool = True
+    name_or_path: str | os.PathLike, *, directory: str | os.PathLike | None = None, download: bool = True,
+    wall_rule: str = "gym",
 ) -> Track:
     """A :class:`Track` by name (``"Austin"``, ``"procedural:7"``) or by track-folder path.
 
@@ -205,6 +207,9 @@ def load_track(
         name_or_path: a track name, ``"procedural:<seed>"``, or the path of a track folder.
         directory: a track folder or a folder of track folders, searched first.
         download: whether a known track that is nowhere on disk may be downloaded.
+        wall_rule: how the map image becomes walls: ``"gym"`` (grey <= 128, the F1TENTH
+            gym's and the paper's) or ``"map_server"`` (the YAML's ``occupied_thresh``).
+            Procedural tracks have exact walls either way.
 
     Raises:
         TrackNotFoundError: unknown name (with close matches and the known names), or a
@@ -212,13 +217,15 @@ def load_track(
             provide the files).
         TrackFormatError: the files exist but are malformed (names the file and field).
     """
+    if wall_rule not in WALL_RULES:
+        raise TrackError(f"wall_rule must be one of {WALL_RULES}, got {wall_rule!r}")
     if isinstance(name_or_path, str) and name_or_path.startswith(PREFIX):
         return _procedural_cached(_parse_seed(name_or_path))
     name = os.fspath(name_or_path)
     if isinstance(name_or_path, os.PathLike) or "/" in name or os.sep in name or name.startswith("~"):
         path = Path(name).expanduser()
         if _is_track_dir(path):
-            return _load_dir_cached(str(path.resolve()), path.name)
+            return _load_dir_cached(str(path.resolve()), path.name, wall_rule)
         what = "is not a track folder (no *_map.yaml inside)" if path.is_dir() else "does not exist"
         raise TrackNotFoundError(f"track path {path} {what}")
     if not name.strip():
@@ -226,7 +233,7 @@ def load_track(
 
     found, searched = _locate(name, directory)
     if found is not None:
-        return _load_dir_cached(str(found.resolve()), found.name)
+        return _load_dir_cached(str(found.resolve()), found.name, wall_rule)
 
     known = {_norm(k): k for k in KNOWN_TRACKS}
     if _norm(name) in known:
@@ -240,7 +247,7 @@ def load_track(
                 ) from err
             found = _subfolder(root, name)
             if found is not None:
-                return _load_dir_cached(str(found.resolve()), found.name)
+                return _load_dir_cached(str(found.resolve()), found.name, wall_rule)
             raise TrackNotFoundError(f"the downloaded archive in {root} has no track {name!r}")
         raise TrackNotFoundError(
             f"track {name!r} is not on disk (searched: {'; '.join(searched)}) and "

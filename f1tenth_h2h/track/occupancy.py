@@ -17,6 +17,12 @@ if TYPE_CHECKING:
     from f1tenth_h2h.track.files import MapMeta
     from f1tenth_h2h.track.geometry import ClosedCurve
 
+WALL_RULES = ("gym", "map_server")
+"""How a grey map image becomes walls (`OccupancyMap.from_image`): the F1TENTH gym's
+binarisation (the default: the paper's numbers come from it) or ROS map_server's."""
+GYM_OCCUPIED_GREY = 128
+"""The gym's rule (``ScanSimulator2D.set_map``): a pixel with grey value <= 128 is a wall."""
+
 WALL_SIMPLIFY_FRACTION = 0.25
 """Douglas–Peucker tolerance of the traced walls, as a fraction of the resolution."""
 
@@ -47,24 +53,35 @@ class OccupancyMap:
 
     # --- construction -------------------------------------------------------------------
     @classmethod
-    def from_image(cls, image: np.ndarray, meta: "MapMeta") -> "OccupancyMap":
-        """Apply the ``map_server`` rule to a grey image stored top row first.
+    def from_image(cls, image: np.ndarray, meta: "MapMeta", rule: str = "gym") -> "OccupancyMap":
+        """Binarise a grey image stored top row first.
 
-        A pixel is occupied when its occupancy probability ``p`` exceeds
-        ``occupied_thresh``, with ``p = (255 - v) / 255`` (``v / 255`` when ``negate``).
+        ``rule="gym"`` (default, as the F1TENTH gym): a pixel is occupied when its grey
+        value ``v <= 128``; with ``negate`` the image is inverted first (``255 - v <= 128``);
+        the YAML thresholds are ignored, as the gym ignores them.
+        ``rule="map_server"`` (ROS): occupied when the occupancy probability
+        ``p = (255 - v) / 255`` (``v / 255`` when ``negate``) exceeds ``occupied_thresh``
+        (grey <= 140 at the usual 0.45). On anti-aliased maps the two differ by up to a
+        pixel at the walls.
         """
         v = np.asarray(image, dtype=np.float64)
-        p = v / 255.0 if meta.negate else (255.0 - v) / 255.0
-        occupied = np.flipud(p > meta.occupied_thresh)
-        return cls(occupied, meta.resolution, meta.origin[:2])
+        if meta.negate:
+            v = 255.0 - v
+        if rule == "gym":
+            occupied = v <= GYM_OCCUPIED_GREY
+        elif rule == "map_server":
+            occupied = (255.0 - v) / 255.0 > meta.occupied_thresh
+        else:
+            raise TrackError(f"rule must be one of {WALL_RULES}, got {rule!r}")
+        return cls(np.flipud(occupied), meta.resolution, meta.origin[:2])
 
     @classmethod
-    def from_yaml(cls, yaml_path: str | Path) -> "OccupancyMap":
-        """Read ``<Name>_map.yaml`` and the image it names."""
+    def from_yaml(cls, yaml_path: str | Path, rule: str = "gym") -> "OccupancyMap":
+        """Read ``<Name>_map.yaml`` and the image it names (``rule``: see `from_image`)."""
         from f1tenth_h2h.track.files import read_map_image, read_map_yaml
 
         meta = read_map_yaml(yaml_path)
-        return cls.from_image(read_map_image(meta.image), meta)
+        return cls.from_image(read_map_image(meta.image), meta, rule)
 
     # --- geometry -------------------------------------------------------------------------
     @property
