@@ -8,8 +8,11 @@ import pytest
 
 from f1tenth_h2h.envs import H2HParallelEnv
 from f1tenth_h2h.envs.core import RL_MIN_SPEED
+from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.evaluation import evaluate
+from f1tenth_h2h.scenarios import ScenarioSet
 from f1tenth_h2h.sim.simulator import SLIP_LIMIT, YAW_RATE_LIMIT, SimConfig
-from test_envs import scenario, track  # noqa: F401 (the shared scenario helper and track fixture)
+from test_envs import TRACK, scenario, track  # noqa: F401 (the shared scenario helper and track fixture)
 
 
 # ------------------------------------------------------------------ physics that must not run away
@@ -42,3 +45,40 @@ def test_reversing_in_the_env_ends_as_diverged_with_sound_observations(track):
     assert term["ego"] and step < 20
     assert infos["ego"]["outcome"] == "collision" and infos["ego"]["collision_kind"] == "diverged"
     assert abs(env.worlds.sim.state[0, 0, 6]) <= SLIP_LIMIT
+
+
+# ------------------------------------------------------------------ scenarios the envs and evaluate() refuse
+def _raises(message: str):
+    return pytest.raises(ScenarioError, match=re.escape(message))
+
+
+def test_evaluate_checks_the_sets_lap_length_like_the_envs(track):
+    """A set laid out on another lap is refused by evaluate() too (it scored overtakes before)."""
+    sset = ScenarioSet("other_lap_v1", 1, (scenario(),), track_lengths={TRACK: track.length * 1.14})
+    message = f"other_lap_v1: track_lengths['{TRACK}']: set was made for a {track.length * 1.14:.3f} m lap"
+    with _raises(message):
+        H2HParallelEnv(track, sset, beam_stride=8)
+    with _raises(message):
+        evaluate("pure_pursuit", sset, progress=False)
+
+
+def test_gaps_and_starts_that_do_not_fit_the_lap_are_refused(track):
+    half = track.length / 2
+    with _raises(f"delta_s0: expected |delta_s0| < half the lap ({half:g} m on {TRACK}), got {half + 1:g}"):
+        H2HParallelEnv(track, [scenario(delta_s0=half + 1)], beam_stride=8)
+    with _raises(f"s0: expected an arc length within the lap, [0, {track.length:g}] m on {TRACK}, got 5000"):
+        H2HParallelEnv(track, [scenario(s0=5000.0)], beam_stride=8)
+    with _raises(f"got {half + 1:g}"):
+        evaluate("pure_pursuit", [scenario(delta_s0=half + 1)], progress=False)
+    with _raises("scenarios: expected at least one scenario, got an empty list"):
+        H2HParallelEnv(track, [], beam_stride=8)
+
+
+def test_cars_overlapping_at_the_start_are_refused(track):
+    """Δs0 = 0 on one line put both cars in one place and scored a collision against the ego."""
+    env = H2HParallelEnv(track, [scenario(delta_s0=0.0, r_opp="center")], beam_stride=8)
+    with _raises("the cars overlap at the start (delta_s0 = 0 m, ego on 'center', opponent on 'center'"):
+        env.reset(seed=0)
+    env.reset(seed=0, options={"scenario": scenario(delta_s0=0.0, r_opp="left")})  # side by side is fine
+    with _raises("delta_s0 = 0.3 m"):
+        env.reset(options={"scenario": scenario(delta_s0=0.3, r_opp="center")})

@@ -90,7 +90,9 @@ def test_initial_frenet_wraps():
     assert s_o == pytest.approx(2.0, abs=1e-12)
     (s_e, _), (s_o, _) = initial_frenet(sc.replace(s0=1.0, delta_s0=-3.0), 100.0)
     assert (s_e, s_o) == (1.0, 98.0)
-    assert initial_frenet(sc.replace(s0=250.0, delta_s0=0.0), 100.0)[0][0] == 50.0
+    assert initial_frenet(sc.replace(s0=100.05, delta_s0=0.0), 100.0)[0][0] == pytest.approx(0.05)
+    with raises("scenario on Austin: s0: expected an arc length within the lap, [0, 100] m on Austin, got 250"):
+        initial_frenet(sc.replace(s0=250.0), 100.0)  # wrapped silently before
     with raises("delta_s0: expected |delta_s0| < half the lap (50 m on Austin), got 50"):
         initial_frenet(sc.replace(delta_s0=50.0), 100.0)
     with raises("track_length: expected a positive number (metres), got 0"):
@@ -229,6 +231,8 @@ def test_set_ids_and_lengths():
         ScenarioSet("dup", 1, tuple(sc.replace(scenario_id="a") for sc in scs))
     with raises("auto_v1: scenarios[0].track: \"Austin\" has no entry in track_lengths"):
         ScenarioSet("auto_v1", 1, scs).dumps()  # refuses to write a file it could not read back
+    with raises("empty_v1: scenarios: expected at least one scenario, got none"):
+        ScenarioSet("empty_v1", 1, ())
     s = ScenarioSet("auto_v1", 1, scs, track_lengths={"Austin": 421.0})
     s.check_track_lengths({"Austin": 421.1})
     with raises("auto_v1: track_lengths['Austin']: set was made for a 421.000 m lap but the track is 430.000 m"):

@@ -18,6 +18,7 @@ from f1tenth_h2h.envs.outcomes import episode_outcome
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import ScenarioError
 from f1tenth_h2h.sim import dynamics
+from f1tenth_h2h.sim.params import LENGTH, WIDTH
 from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, SimConfig, Simulator
 
 EGO, OPPONENT = 0, 1
@@ -35,16 +36,36 @@ def start_poses(track, scenario) -> np.ndarray:
     The ego starts on its reference line (``scenario.ego_line``) level with centerline
     arc length ``s0``; the opponent ``delta_s0`` further along on line ``r_opp``.
     Each car faces along its line.
+
+    Raises:
+        ScenarioError: a scenario of another track, or one that does not fit the lap
+            (`f1tenth_h2h.scenarios.initial_frenet`: ``s0`` beyond it, ``|Δs0| >= L/2``).
     """
+    from f1tenth_h2h.scenarios.scenario import initial_frenet
+
     if scenario.track != track.name:
         raise ScenarioError(
             f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
             f"but this env runs on {track.name!r}"
         )
-    return np.stack([
-        pose_on_line(track, scenario.s0, scenario.ego_line),
-        pose_on_line(track, scenario.s0 + scenario.delta_s0, scenario.r_opp),
-    ])
+    (s_ego, ego_line), (s_opp, opp_line) = initial_frenet(scenario, track.length)
+    return np.stack([pose_on_line(track, s_ego, ego_line), pose_on_line(track, s_opp, opp_line)])
+
+
+def check_apart(poses: np.ndarray, dims: np.ndarray, scenario) -> None:
+    """Refuse start poses ``(2, 3)`` whose footprints (``dims (2, 2)`` length, width) touch:
+    the first step would count a collision neither car made (e.g. ``Δs0 = 0`` on one line)."""
+    from f1tenth_h2h.sim.collisions import car_corners, rectangles_touch
+
+    corners = np.zeros((1, 2, 4, 2))
+    car_corners(np.ascontiguousarray(poses[None], dtype=np.float64), np.ascontiguousarray(dims[None]), corners)
+    if rectangles_touch(corners[0, 0], corners[0, 1]):
+        gap = float(np.hypot(*(poses[1, :2] - poses[0, :2])))
+        raise ScenarioError(
+            f"{scenario.scenario_id or scenario}: the cars overlap at the start (delta_s0 = "
+            f"{scenario.delta_s0:g} m, ego on {scenario.ego_line!r}, opponent on {scenario.r_opp!r}, "
+            f"centres {gap:.2f} m apart); use a larger |delta_s0| or another line"
+        )
 
 
 def pose_on_line(track, s: float, line: str) -> np.ndarray:
@@ -104,6 +125,8 @@ class HeadToHeadWorlds:
         self._frenet = np.zeros((n_worlds, N_CARS, 2))
         self._collision = np.zeros((n_worlds, N_CARS), dtype=np.int8)
         self._start_cache: dict[Any, np.ndarray] = {}
+        # the largest footprint of either seat over all worlds (parameters may be randomised)
+        self._car_dims = self.sim.params[..., [LENGTH, WIDTH]].max(axis=0)
 
     @property
     def config(self) -> SimConfig:
@@ -136,7 +159,9 @@ class HeadToHeadWorlds:
     def _start_poses(self, scenario) -> np.ndarray:
         key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
         if key not in self._start_cache:
-            self._start_cache[key] = start_poses(self.track, scenario)
+            poses = start_poses(self.track, scenario)
+            check_apart(poses, self._car_dims, scenario)
+            self._start_cache[key] = poses
         return self._start_cache[key]
 
     def observations(self) -> dict[str, np.ndarray]:

@@ -28,19 +28,17 @@ class ScenarioSource:
         if scenarios is None:
             self.scenarios = None
         else:
-            if hasattr(scenarios, "check_track_lengths"):  # a ScenarioSet: laid out on this lap?
-                scenarios.check_track_lengths({track.name: track.length})
+            from f1tenth_h2h.scenarios.scenario_set import check_scenarios
+
             if hasattr(scenarios, "s0"):
                 scenarios = [scenarios]
-            self.scenarios = list(scenarios)
-            if not self.scenarios:
-                raise ScenarioError("the scenario list is empty")
-            wrong = [s for s in self.scenarios if s.track != track.name]
+            wrong = [s for s in scenarios if getattr(s, "track", track.name) != track.name]
             if wrong:
                 raise ScenarioError(
                     f"{len(wrong)} scenario(s) are for track {wrong[0].track!r}, but the env runs on "
                     f"{track.name!r}; filter the set by track or make the env on that track"
                 )
+            self.scenarios = check_scenarios(scenarios, {track.name: track.length})
         self._cursor = 0
 
     def restart(self) -> None:

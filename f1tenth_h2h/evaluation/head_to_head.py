@@ -12,6 +12,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.errors import ScenarioError
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
 
 
@@ -146,9 +147,7 @@ def evaluate(
 
     from f1tenth_h2h.evaluation.backends import EvaluationError, make_backend
 
-    scenarios = list(scenarios)
-    if not scenarios:
-        raise ValueError("no scenarios to evaluate")
+    scenarios = _checked(scenarios)
     runner = make_backend(backend, workers)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
@@ -184,6 +183,21 @@ def evaluate(
             result, failed, errors,
         ) from first_error
     return result
+
+
+def _checked(scenarios: Sequence) -> list:
+    """The scenarios as a list, checked against their tracks' laps as the envs check them."""
+    from f1tenth_h2h.scenarios.scenario_set import check_scenarios
+    from f1tenth_h2h.track.lookup import load_track
+
+    if isinstance(scenarios, (str, bytes)) or not hasattr(scenarios, "__iter__"):
+        raise ScenarioError(f"scenarios: expected a ScenarioSet or a list of Scenario, got {type(scenarios).__name__}")
+    items = list(scenarios)
+    for i, sc in enumerate(items):
+        if not hasattr(sc, "track"):
+            raise ScenarioError(f"scenarios[{i}]: expected a Scenario, got {type(sc).__name__}")
+    lengths = {name: load_track(name).length for name in dict.fromkeys(sc.track for sc in items)}
+    return check_scenarios(scenarios if hasattr(scenarios, "check_track_lengths") else items, lengths)
 
 
 def _scenario_id(scenario, index: int) -> str:

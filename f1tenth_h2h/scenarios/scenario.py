@@ -88,19 +88,32 @@ _DEFAULTS: dict[str, Any] = {
 }
 
 
+LAP_RTOL = 1e-3
+"""Relative tolerance on lap lengths: a set laid out on a lap this close to the track's
+fits it (`ScenarioSet.check_track_lengths`), and ``s0`` may pass ``L`` by this much."""
+
+
 def initial_frenet(scenario: Scenario, track_length: float) -> tuple[tuple[float, str], tuple[float, str]]:
     """``((s_ego, ego_line), (s_opp, r_opp))`` with both arc lengths wrapped into ``[0, L)``.
 
-    Raises `ScenarioError` when ``|delta_s0| >= L/2``: progress is wrapped into
-    ``(-L/2, L/2]``, so such a gap would not say which car is ahead.
+    Raises `ScenarioError` when ``|delta_s0| >= L/2`` (progress is wrapped into
+    ``(-L/2, L/2]``, so such a gap would not say which car is ahead) and when ``s0``
+    is beyond the lap (``s0 > L``, up to `LAP_RTOL`: a set made for a longer lap, or a
+    typo, would otherwise wrap silently).
     """
     length = float(track_length)
     if not length > 0:
         raise ScenarioError(f"track_length: expected a positive number (metres), got {track_length!r}")
+    name = scenario.scenario_id or f"scenario on {scenario.track}"
     if abs(scenario.delta_s0) >= length / 2:
         raise ScenarioError(
-            f"delta_s0: expected |delta_s0| < half the lap ({length / 2:g} m on {scenario.track}), "
+            f"{name}: delta_s0: expected |delta_s0| < half the lap ({length / 2:g} m on {scenario.track}), "
             f"got {scenario.delta_s0:g}"
+        )
+    if scenario.s0 > length * (1 + LAP_RTOL):
+        raise ScenarioError(
+            f"{name}: s0: expected an arc length within the lap, [0, {length:g}] m on {scenario.track}, "
+            f"got {scenario.s0:g}"
         )
     s_ego = _wrap(scenario.s0, length)
     s_opp = _wrap(scenario.s0 + scenario.delta_s0, length)

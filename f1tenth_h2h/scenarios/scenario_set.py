@@ -34,7 +34,7 @@ from f1tenth_h2h.scenarios.schema import (
     check_scenario_set_dict,
     suggest,
 )
-from f1tenth_h2h.scenarios.scenario import Scenario
+from f1tenth_h2h.scenarios.scenario import LAP_RTOL, Scenario, initial_frenet
 
 ENV_VAR = "F1TENTH_H2H_SCENARIO_SETS"
 """Extra folders (``os.pathsep``-separated) searched for scenario sets by bare name, first."""
@@ -63,6 +63,8 @@ class ScenarioSet:
 
     def __post_init__(self) -> None:
         scenarios = tuple(self.scenarios)
+        if not scenarios:
+            raise ScenarioError(f"{self.name}: scenarios: expected at least one scenario, got none")
         for i, sc in enumerate(scenarios):
             if not isinstance(sc, Scenario):
                 raise ScenarioError(f"{self.name}: scenarios[{i}]: expected a Scenario, got {type(sc).__name__}")
@@ -145,7 +147,7 @@ class ScenarioSet:
             track_lengths={t: v for t, v in self.track_lengths.items() if t in tracks},
         )
 
-    def check_track_lengths(self, actual: Mapping[str, float], rtol: float = 1e-3) -> None:
+    def check_track_lengths(self, actual: Mapping[str, float], rtol: float = LAP_RTOL) -> None:
         """Raise if a track's real lap length differs from the one this set was laid out on."""
         for track, length in actual.items():
             want = self.track_lengths.get(track)
@@ -207,6 +209,34 @@ class ScenarioSet:
                 os.unlink(tmp)
             raise
         return path
+
+
+def check_scenarios(scenarios: "Sequence[Scenario] | ScenarioSet", lap_lengths: Mapping[str, float]) -> list[Scenario]:
+    """The scenarios as a list, after the checks every env and evaluation path makes.
+
+    One place for them: a `ScenarioSet` must have been laid out on these laps
+    (`ScenarioSet.check_track_lengths`), the list must not be empty, and each scenario
+    must fit its lap (`initial_frenet`: ``s0`` within the lap, ``|delta_s0| < L/2``).
+
+    Args:
+        scenarios: a `ScenarioSet` or a sequence of `Scenario`.
+        lap_lengths: centerline lap length in metres of every track the scenarios name.
+
+    Raises:
+        ScenarioError: naming the scenario and the field.
+    """
+    if isinstance(scenarios, ScenarioSet):
+        scenarios.check_track_lengths({t: v for t, v in lap_lengths.items() if t in scenarios.tracks})
+    out = list(scenarios)
+    if not out:
+        raise ScenarioError("scenarios: expected at least one scenario, got an empty list")
+    for i, sc in enumerate(out):
+        if not isinstance(sc, Scenario):
+            raise ScenarioError(f"scenarios[{i}]: expected a Scenario, got {type(sc).__name__}")
+        if sc.track not in lap_lengths:
+            raise ScenarioError(f"scenarios[{i}]: no lap length for track {sc.track!r}")
+        initial_frenet(sc, lap_lengths[sc.track])
+    return out
 
 
 def _umask() -> int:
