@@ -263,3 +263,62 @@ def test_paper_tracks_load(name, length):
     # the centerline runs inside the walls, about half a width from them
     assert not track.occupancy.is_occupied(track.centerline.xy).any()
     assert 0.9 < track.occupancy.distance_at(track.centerline.xy).min() < 1.2
+
+
+# --- geometry checks at load --------------------------------------------------------------
+def _rows(xy, w=1.1) -> str:
+    return HEAD + "".join(f"{float(x)!r}, {float(y)!r}, {w}, {w}\n" for x, y in xy)
+
+
+def _load_error(folder: Path, message: str) -> None:
+    with pytest.raises(TrackFormatError, match=re.escape(message)):
+        load_track_dir(folder)
+
+
+def test_centerline_outside_the_drivable_area_is_refused(tmp_path):
+    folder = write_circle_track(tmp_path / "Ring")
+    write(folder / "Ring_centerline.csv", _rows(circle_points(radius=3.0)))  # inside the ring's island
+    _load_error(folder, "Ring_centerline.csv: the centerline leaves the drivable area: ")
+
+
+def test_self_intersecting_centerline_is_refused(tmp_path):
+    folder = write_circle_track(tmp_path / "Ring")
+    a = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+    eight = np.stack([5.0 * np.sin(a), 5.0 * np.sin(a) * np.cos(a)], axis=1)  # a figure eight
+    write(folder / "Ring_centerline.csv", _rows(eight))
+    _load_error(folder, "Ring_centerline.csv: the centerline crosses itself (Self-intersection")
+
+
+def test_image_outside_the_track_folder_is_refused(tmp_path):
+    folder = write_circle_track(tmp_path / "Ring")
+    (folder / "Ring_map.png").rename(tmp_path / "elsewhere.png")
+    text = (folder / "Ring_map.yaml").read_text().replace("image: Ring_map.png", "image: ../elsewhere.png")
+    write(folder / "Ring_map.yaml", text)
+    _load_error(folder, "Ring_map.yaml: field 'image' points outside the track folder")
+
+
+@pytest.mark.parametrize("image, message", [
+    (np.zeros((160, 160), np.uint8), "map image has no free pixel (all walls)"),
+    (np.full((2, 2), 255, np.uint8), "map image is 2x2 pixels; a track needs at least 16x16"),
+])
+def test_black_or_tiny_map_is_refused(tmp_path, image, message):
+    folder = write_circle_track(tmp_path / "Ring")
+    Image.fromarray(image).save(folder / "Ring_map.png")
+    _load_error(folder, f"Ring_map.yaml: {message}")
+
+
+def test_shifted_coordinates_are_refused(tmp_path):
+    folder = write_circle_track(tmp_path / "Ring")
+    write(folder / "Ring_centerline.csv", _rows(circle_points() + 1e12))
+    _load_error(folder, "Ring_centerline.csv: the centerline lies wholly off the map image")
+    text = (folder / "Ring_map.yaml").read_text().replace("origin: [-8.0, -8.0", "origin: [999999999992.0, 999999999992.0")
+    write(folder / "Ring_map.yaml", text)
+    _load_error(folder, "Ring_map.yaml: field 'origin' is (1e+12, 1e+12); coordinates beyond ±100000 m")
+
+
+def test_one_outlier_point_is_named(tmp_path):
+    folder = write_circle_track(tmp_path / "Ring")
+    xy = circle_points()
+    xy[7] = (1e30, 0.0)
+    write(folder / "Ring_centerline.csv", _rows(xy))
+    _load_error(folder, "Ring_centerline.csv: data row 8 (1e+30, 0) is an outlier: beyond ±100000 m")

@@ -227,7 +227,10 @@ def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: st
     widths are interpolated to the spline's samples by arc length. ``wall_rule``
     binarises the map image: ``"gym"`` (grey <= 128 is a wall, as the F1TENTH gym) or
     ``"map_server"`` (the YAML's ``occupied_thresh``); see `OccupancyMap.from_image`.
+    The geometry is checked (`f1tenth_h2h.track.checks`): the image inside the folder,
+    a map with free space, sane coordinates, a simple centerline through free space.
     """
+    from f1tenth_h2h.track import checks
     from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.occupancy import OccupancyMap
     from f1tenth_h2h.track.track import Track
@@ -244,14 +247,19 @@ def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: st
         raise TrackNotFoundError(f"{directory}: no centerline CSV ({name}_centerline.csv)")
     raceline_path = find_track_file(directory, name, "_raceline.csv")
 
-    occupancy = OccupancyMap.from_yaml(yaml_path, wall_rule)
+    meta = read_map_yaml(yaml_path)
+    checks.check_image_inside(meta.image, directory, yaml_path)
+    occupancy = OccupancyMap.from_image(read_map_image(meta.image), meta, wall_rule)
+    checks.check_map(occupancy, yaml_path)
     xy, w_right, w_left = read_centerline_csv(csv_path)
+    checks.check_centerline_points(xy, occupancy, csv_path)
     if np.hypot(*(xy[0] - xy[-1])) < 1e-9:  # a closing duplicate of the first point
         xy, w_right, w_left = xy[:-1], w_right[:-1], w_left[:-1]
     try:
         curve = ClosedCurve(xy)
     except ValueError as err:  # degenerate points; say which file
         raise TrackFormatError(f"{csv_path}: centerline cannot be fitted ({err})") from err
+    checks.check_centerline(curve, occupancy, csv_path)
     # arc length of each CSV point (the curve drops repeated points, then we project)
     s_in = curve.input_s if len(curve.input_s) == len(xy) else curve.project(xy)[0]
     wl = np.interp(curve.s, s_in, w_left, period=curve.length)
