@@ -8,7 +8,7 @@ three env classes only translate this to their APIs, so they cannot disagree.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -18,11 +18,16 @@ from f1tenth_h2h.envs.outcomes import episode_outcome
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import ScenarioError
 from f1tenth_h2h.sim import dynamics
+from f1tenth_h2h.sim.params import LENGTH, WIDTH
 from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, SimConfig, Simulator
 
 EGO, OPPONENT = 0, 1
 FRENET_WINDOW = 6.0
 """Metres searched around the last known arc length when tracking a car's Frenet s."""
+RL_MIN_SPEED = 0.0
+"""Lowest speed command [m/s] in the envs and evaluation when ``SimConfig.min_speed`` is
+None: no reversing, whose linear-tyre dynamics diverge (the raw simulator keeps the
+gym's −5). Set ``SimConfig(min_speed=-5.0)`` to allow it."""
 
 
 def start_poses(track, scenario) -> np.ndarray:
@@ -31,16 +36,36 @@ def start_poses(track, scenario) -> np.ndarray:
     The ego starts on its reference line (``scenario.ego_line``) level with centerline
     arc length ``s0``; the opponent ``delta_s0`` further along on line ``r_opp``.
     Each car faces along its line.
+
+    Raises:
+        ScenarioError: a scenario of another track, or one that does not fit the lap
+            (`f1tenth_h2h.scenarios.initial_frenet`: ``s0`` beyond it, ``|Δs0| >= L/2``).
     """
+    from f1tenth_h2h.scenarios.scenario import initial_frenet
+
     if scenario.track != track.name:
         raise ScenarioError(
             f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
             f"but this env runs on {track.name!r}"
         )
-    return np.stack([
-        pose_on_line(track, scenario.s0, scenario.ego_line),
-        pose_on_line(track, scenario.s0 + scenario.delta_s0, scenario.r_opp),
-    ])
+    (s_ego, ego_line), (s_opp, opp_line) = initial_frenet(scenario, track.length)
+    return np.stack([pose_on_line(track, s_ego, ego_line), pose_on_line(track, s_opp, opp_line)])
+
+
+def check_apart(poses: np.ndarray, dims: np.ndarray, scenario) -> None:
+    """Refuse start poses ``(2, 3)`` whose footprints (``dims (2, 2)`` length, width) touch:
+    the first step would count a collision neither car made (e.g. ``Δs0 = 0`` on one line)."""
+    from f1tenth_h2h.sim.collisions import car_corners, rectangles_touch
+
+    corners = np.zeros((1, 2, 4, 2))
+    car_corners(np.ascontiguousarray(poses[None], dtype=np.float64), np.ascontiguousarray(dims[None]), corners)
+    if rectangles_touch(corners[0, 0], corners[0, 1]):
+        gap = float(np.hypot(*(poses[1, :2] - poses[0, :2])))
+        raise ScenarioError(
+            f"{scenario.scenario_id or scenario}: the cars overlap at the start (delta_s0 = "
+            f"{scenario.delta_s0:g} m, ego on {scenario.ego_line!r}, opponent on {scenario.r_opp!r}, "
+            f"centres {gap:.2f} m apart); use a larger |delta_s0| or another line"
+        )
 
 
 def pose_on_line(track, s: float, line: str) -> np.ndarray:
@@ -69,7 +94,7 @@ class HeadToHeadWorlds:
     Args:
         track: a `f1tenth_h2h.track.Track`.
         n_worlds: number of worlds.
-        sim_config: simulator rates and options.
+        sim_config: simulator rates and options (``min_speed`` None becomes `RL_MIN_SPEED`).
         params: vehicle parameters (see `Simulator`).
         reward: reward coefficients.
         seed: seeds the simulator's noise.
@@ -87,7 +112,10 @@ class HeadToHeadWorlds:
     ) -> None:
         self.track = track
         self.n_worlds = n_worlds
-        self.sim = Simulator.from_track(track, n_worlds, config=sim_config, params=params, seed=seed)
+        cfg = sim_config or SimConfig()
+        if cfg.min_speed is None:
+            cfg = replace(cfg, min_speed=RL_MIN_SPEED)
+        self.sim = Simulator.from_track(track, n_worlds, config=cfg, params=params, seed=seed)
         self.reward = reward or RewardConfig()
         self.scenarios: list[Any] = [None] * n_worlds
         z2 = np.zeros((n_worlds, N_CARS))
@@ -97,6 +125,8 @@ class HeadToHeadWorlds:
         self._frenet = np.zeros((n_worlds, N_CARS, 2))
         self._collision = np.zeros((n_worlds, N_CARS), dtype=np.int8)
         self._start_cache: dict[Any, np.ndarray] = {}
+        # the largest footprint of either seat over all worlds (parameters may be randomised)
+        self._car_dims = self.sim.params[..., [LENGTH, WIDTH]].max(axis=0)
 
     @property
     def config(self) -> SimConfig:
@@ -129,7 +159,9 @@ class HeadToHeadWorlds:
     def _start_poses(self, scenario) -> np.ndarray:
         key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
         if key not in self._start_cache:
-            self._start_cache[key] = start_poses(self.track, scenario)
+            poses = start_poses(self.track, scenario)
+            check_apart(poses, self._car_dims, scenario)
+            self._start_cache[key] = poses
         return self._start_cache[key]
 
     def observations(self) -> dict[str, np.ndarray]:
