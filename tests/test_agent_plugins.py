@@ -59,3 +59,11 @@ def test_entry_point_is_listed(installed_plugin):
 def test_plugin_not_installed_is_unknown():
     with pytest.raises(AgentError, match="unknown agent 'my_agentt'"):
         make_agent("my_agentt")
+
+
+def test_plugin_module_that_raises_at_import_is_an_agent_error(tmp_path, monkeypatch):
+    (tmp_path / "h2h_broken_plugin.py").write_text("raise RuntimeError('no licence server')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(AgentError, match=r"h2h_broken_plugin.*RuntimeError: no licence server"):
+        make_agent("h2h_broken_plugin:Agent")
+    sys.modules.pop("h2h_broken_plugin", None)

@@ -121,6 +121,22 @@ def test_start_poses_follow_the_scenario(track):
     assert obs["ego"]["scan"][beam] == pytest.approx(np.hypot(ox - ex, oy - ey) - 0.29, abs=0.15)
 
 
+def test_start_pose_cache_is_bounded_and_keeps_the_recent_poses(track, monkeypatch):
+    from f1tenth_h2h.envs import core
+
+    monkeypatch.setattr(core, "START_POSE_CACHE_SIZE", 8)
+    worlds = core.HeadToHeadWorlds(track, 1)
+    for i in range(30):  # random scenarios: every reset a new start
+        worlds.reset_worlds([0], [scenario(s0=0.5 * i)])
+    assert len(worlds._start_cache) == 8
+    worlds.reset_worlds([0], [scenario(s0=11.0)])  # the oldest entry, used again: moved to the back
+    worlds.reset_worlds([0], [scenario(s0=20.0)])  # evicts the least recently used one instead
+    assert (11.0, 3.0, "center", "left", TRACK) in worlds._start_cache
+    assert (11.5, 3.0, "center", "left", TRACK) not in worlds._start_cache
+    assert len(worlds._start_cache) == 8
+    np.testing.assert_allclose(worlds._start_poses(scenario(s0=11.0)), core.start_poses(track, scenario(s0=11.0)))
+
+
 def test_reward_is_progress_minus_collision():
     r = RewardConfig()
     np.testing.assert_allclose(r(np.array([1.0, 2.0]), np.array([False, True])), [0.01, 0.02 - 3.0])

@@ -25,6 +25,7 @@ used to make the first ``h``. ONNX graphs: one input (``obs``) or two (``obs``, 
 the state starts at zeros of the input's declared shape, symbolic dims set to ``K``)
 and the same outputs. SB3: ``PPO`` by default, ``sb3_contrib.RecurrentPPO`` for
 recurrent policies (its LSTM state is kept and ``episode_start`` set after ``reset``).
+SB3 zips are read without unpickling unless ``trust=True`` (see `LearnedAgent`).
 
 torch, stable-baselines3 and onnxruntime are imported only when a file is loaded.
 """
@@ -64,19 +65,29 @@ def _need(module: str, what: str, extra: str) -> Any:
 
 
 class _SB3Runner:
-    """An SB3 (or sb3-contrib) model; keeps the recurrent state of the last batch size."""
+    """An SB3 (or sb3-contrib) policy; keeps the recurrent state of the last batch size.
 
-    def __init__(self, path: Path, device: str = "cpu", deterministic: bool = True, algo: Any = None, **_: Any):
+    By default the zip is read without unpickling (`f1tenth_h2h.policies.sb3_zip`);
+    ``trust=True`` uses SB3's own ``load``, which unpickles and so runs code from the file.
+    """
+
+    def __init__(self, path: Path, device: str = "cpu", deterministic: bool = True, algo: Any = None,
+                 trust: bool = False, **_: Any):
         _need("stable_baselines3", f"loading SB3 model {path}", "stable-baselines3 sb3-contrib")
-        cls = _algo_class(path, algo)
-        try:
-            self.model = cls.load(str(path), device=device)
-        except Exception as err:
-            raise AgentError(f"cannot load SB3 model {path} with {cls.__name__}: {err} "
-                             "(pass algo='SAC', 'TD3', … if it is another algorithm)") from err
+        if trust:
+            cls = _algo_class(path, algo)
+            try:
+                self.policy = cls.load(str(path), device=device).policy
+            except Exception as err:
+                raise AgentError(f"cannot load SB3 model {path} with {cls.__name__}: {err} "
+                                 "(pass algo='SAC', 'TD3', … if it is another algorithm)") from err
+        else:
+            from f1tenth_h2h.policies.sb3_zip import read_sb3_policy
+
+            self.policy = read_sb3_policy(path, device=device)
         self.deterministic = deterministic
-        self.recurrent = _is_recurrent(type(self.model.policy))
-        space = self.model.observation_space
+        self.recurrent = _is_recurrent(type(self.policy))
+        space = self.policy.observation_space
         self._keys = list(space.spaces) if hasattr(space, "spaces") else None
         if self._keys is None and len(space.shape) != 1:
             raise AgentError(f"SB3 model {path}: observation space {space} is neither a flat Box nor a Dict")
@@ -87,7 +98,7 @@ class _SB3Runner:
         self._start: np.ndarray | None = None
 
     def _inputs(self, obs: dict) -> Any:
-        space = self.model.observation_space
+        space = self.policy.observation_space
         if self._keys is None:
             return obs_to_vector(obs, space.shape[0] - 1)
         k = len(obs["scan"])
@@ -99,12 +110,12 @@ class _SB3Runner:
     def act(self, obs: dict) -> np.ndarray:
         x = self._inputs(obs)
         if not self.recurrent:
-            action, _ = self.model.predict(x, deterministic=self.deterministic)
+            action, _ = self.policy.predict(x, deterministic=self.deterministic)
             return np.asarray(action, dtype=np.float64).reshape(-1, 2)
         k = len(obs["scan"])
         if self._start is None or len(self._start) != k:
             self._state, self._start = None, np.ones(k, dtype=bool)
-        action, self._state = self.model.predict(
+        action, self._state = self.policy.predict(
             x, state=self._state, episode_start=self._start, deterministic=self.deterministic
         )
         self._start = np.zeros(k, dtype=bool)
@@ -112,6 +123,7 @@ class _SB3Runner:
 
 
 def _is_recurrent(policy_class: Any) -> bool:
+    """Whether ``policy_class`` is an sb3-contrib recurrent policy (False if sb3-contrib is missing)."""
     try:
         from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
     except ImportError:
@@ -120,7 +132,10 @@ def _is_recurrent(policy_class: Any) -> bool:
 
 
 def _algo_class(path: Path, algo: Any) -> type:
-    """The algorithm class to load ``path`` with: ``algo`` if given, else from its policy class."""
+    """The algorithm class to load a trusted ``path`` with: ``algo`` if given, else from its policy class.
+
+    Only for ``trust=True``: it unpickles the policy class stored in the file.
+    """
     import stable_baselines3 as sb3
 
     if isinstance(algo, type):
@@ -249,20 +264,31 @@ class LearnedAgent:
             TorchScript file (``.pt``, ``.ts``, ``.jit``, …).
         device: torch device for checkpoints, SB3 and TorchScript.
         deterministic: SB3 only: the distribution's mode instead of a sample.
-        algo: SB3 only: algorithm name or class when it is not PPO/RecurrentPPO/SAC/TD3.
+        algo: SB3 with ``trust=True`` only: algorithm name or class when it is not
+            PPO/RecurrentPPO/SAC/TD3.
         n_beams: override the number of beams in the flat vector.
+        trust: SB3 only. ``False`` (default): read the zip without unpickling (the End2Race,
+            PPO ``MlpPolicy`` and RecurrentPPO ``MlpLstmPolicy`` policies with JSON
+            ``policy_kwargs``); a zip that cannot be read so raises `AgentError` saying why.
+            ``True``: SB3's own loader, which runs Python code stored in the file; only
+            for files you trust.
+
+    Every other format is read without unpickling: ``.ckpt`` with
+    ``torch.load(weights_only=True)``, TorchScript with ``torch.jit.load``, ONNX with onnxruntime.
     """
 
     batched = True
 
     def __init__(self, path: str | Path, *, device: str = "cpu", deterministic: bool = True,
-                 algo: Any = None, n_beams: int | None = None) -> None:
+                 algo: Any = None, n_beams: int | None = None, trust: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise AgentError(f"LearnedAgent: policy file {self.path} does not exist")
         suffix = self.path.suffix.lower()
         self.name = f"LearnedAgent({self.path.name})"
-        kwargs = dict(device=device, deterministic=deterministic, algo=algo, n_beams=n_beams)
+        if not isinstance(trust, bool):
+            raise AgentError(f"LearnedAgent: trust must be True or False, got {trust!r}")
+        kwargs = dict(device=device, deterministic=deterministic, algo=algo, n_beams=n_beams, trust=trust)
         if suffix in _LOADERS:
             self.runner = _LOADERS[suffix](self.path, **kwargs)
         elif suffix in _BUILTIN:

@@ -61,6 +61,9 @@ def load_object(path: str) -> Any:
         obj = importlib.import_module(module_name)
     except ImportError as err:
         raise AgentError(f"cannot import module {module_name!r} for agent {path!r}: {err}") from err
+    except Exception as err:  # noqa: BLE001 - a plugin's own code failed while its module ran
+        raise AgentError(f"importing module {module_name!r} for agent {path!r} raised "
+                         f"{type(err).__name__}: {err}") from err
     try:
         for part in attr.split("."):
             obj = getattr(obj, part)

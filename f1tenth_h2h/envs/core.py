@@ -8,6 +8,7 @@ three env classes only translate this to their APIs, so they cannot disagree.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +24,9 @@ from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, Sim
 EGO, OPPONENT = 0, 1
 FRENET_WINDOW = 6.0
 """Metres searched around the last known arc length when tracking a car's Frenet s."""
+START_POSE_CACHE_SIZE = 4096
+"""Start poses kept per `HeadToHeadWorlds` (least recently used go first): a scenario set
+reuses its few thousand, while random scenarios would otherwise grow the cache forever."""
 
 
 def start_poses(track, scenario) -> np.ndarray:
@@ -96,7 +100,7 @@ class HeadToHeadWorlds:
         )
         self._frenet = np.zeros((n_worlds, N_CARS, 2))
         self._collision = np.zeros((n_worlds, N_CARS), dtype=np.int8)
-        self._start_cache: dict[Any, np.ndarray] = {}
+        self._start_cache: OrderedDict[Any, np.ndarray] = OrderedDict()
 
     @property
     def config(self) -> SimConfig:
@@ -128,9 +132,14 @@ class HeadToHeadWorlds:
 
     def _start_poses(self, scenario) -> np.ndarray:
         key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
-        if key not in self._start_cache:
-            self._start_cache[key] = start_poses(self.track, scenario)
-        return self._start_cache[key]
+        cache = self._start_cache
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        poses = cache[key] = start_poses(self.track, scenario)
+        if len(cache) > START_POSE_CACHE_SIZE:
+            cache.popitem(last=False)
+        return poses
 
     def observations(self) -> dict[str, np.ndarray]:
         """Full observations of every car, arrays with leading shape ``(N, 2)``."""
