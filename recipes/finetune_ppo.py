@@ -6,8 +6,8 @@
 Defaults are the paper's: one 8 s trajectory per scenario of the 720 Austin scenarios
 per iteration, lr 1e-5, clip 0.2, GAE 0.99/0.95, reward 0.01·progress − 3·collision.
 Rerun the same command to resume after the last finished iteration. Writes policy.ckpt
-(an End2Race checkpoint, like BC's), curve.csv (safety/overtake per iteration), last.zip
-(the SB3 model) and TensorBoard events into --out.
+(an End2Race checkpoint, like BC's), curve.csv (safety/overtake per iteration), last.pt
+(the resume state, loaded without unpickling) and TensorBoard events into --out.
 """
 from __future__ import annotations
 

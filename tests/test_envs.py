@@ -238,6 +238,26 @@ def test_vecenv_matches_single_world_env(track):
             assert r == pytest.approx(vec_rew[t][k], abs=1e-6)
 
 
+def test_vecenv_restart_replays_a_joint_start_and_goes_on_from_a_reset_point(track):
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    scs = [scenario(s0=4.0 * i, seed=i, duration=0.25) for i in range(5)]  # 10 steps each
+    venv = H2HVecEnv(track, n_envs=2, scenarios=scs, seed=3)
+    venv.reset()
+    actions = np.tile([0.0, 2.0], (2, 1))
+    for _ in range(10):  # both worlds end on step 10 and start their next scenarios together
+        obs, _, dones, _ = venv.step(actions)
+    assert dones.all()
+    replay = venv.restart_state()
+    twin = H2HVecEnv(track, n_envs=2, scenarios=scs, seed=99)
+    np.testing.assert_array_equal(twin.restart(replay), obs)
+    venv.step(actions)  # mid-episode now: the state is where the next reset begins
+    ahead = venv.restart_state()
+    np.testing.assert_array_equal(twin.restart(ahead), venv.reset())
+    for _ in range(3):
+        np.testing.assert_array_equal(twin.step(actions)[0], venv.step(actions)[0])
+
+
 def test_vecenv_autoreset_each_world_on_its_own_step(track):
     from f1tenth_h2h.envs.vec_env import H2HVecEnv
 

@@ -270,3 +270,73 @@ def test_value_warmup_keeps_the_bc_actor_and_a_fixed_std_stays_fixed(gru_ckpt, s
     assert info["action_std"] == pytest.approx([0.03, 0.3], rel=1e-6)
     moved, _ = load_policy(fixed.policy_path)
     assert any(not torch.equal(v, moved.state_dict()[k]) for k, v in bc.state_dict().items())
+
+
+_TIMING = ("rollout_seconds", "train_seconds", "seconds")
+
+
+def _untimed(rows):
+    return [{k: v for k, v in r.items() if k not in _TIMING} for r in rows]
+
+
+def test_resume_equals_an_uninterrupted_run(gru_ckpt, scenario_file, tmp_path, monkeypatch):
+    from f1tenth_h2h.training import ppo
+
+    def cfg(iterations):  # 2 worlds walk the 4-scenario cycle: a resume must go on where it stood
+        return _config(scenario_file, n_envs=2, iterations=iterations, n_epochs=2, batch_size=32, lr=1e-3)
+
+    ref = finetune_ppo(gru_ckpt, tmp_path / "ref", cfg(3), progress=False)
+
+    finetune_ppo(gru_ckpt, tmp_path / "a", cfg(1), progress=False)  # 1 iteration, then ask for 3
+    assert finetune_ppo(gru_ckpt, tmp_path / "a", cfg(3), progress=False).iterations_this_run == 2
+
+    real, calls = ppo._save_resume, []
+
+    def interrupted(*args, **kw):  # Ctrl-C in iteration 3, after its curve row, before its resume state
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(ppo, "_save_resume", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        finetune_ppo(gru_ckpt, tmp_path / "b", cfg(3), progress=False)
+    monkeypatch.setattr(ppo, "_save_resume", real)
+    assert len(read_curve(tmp_path / "b" / "curve.csv")) == 3  # one row ahead of last.pt
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["iterations"] == 2
+    assert finetune_ppo(gru_ckpt, tmp_path / "b", cfg(3), progress=False).iterations_this_run == 1
+
+    want_curve = _untimed(read_curve(ref.curve_path))
+    want_policy = torch.load(ref.model_path, weights_only=True)["policy"]
+    want_actor = load_policy(ref.policy_path)[0].state_dict()
+    for run in ("a", "b"):
+        assert _untimed(read_curve(tmp_path / run / "curve.csv")) == want_curve  # bit for bit on the CPU
+        got = torch.load(tmp_path / run / "last.pt", weights_only=True)["policy"]
+        assert all(torch.equal(got[k], want_policy[k]) for k in want_policy)
+        actor = load_policy(tmp_path / run / "policy.ckpt")[0].state_dict()
+        assert all(torch.equal(actor[k], want_actor[k]) for k in want_actor)
+
+
+def test_resume_files_are_never_unpickled(gru_ckpt, scenario_file, tmp_path):
+    import pickle
+
+    marker = tmp_path / "PWNED"
+
+    class Plant:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    out = tmp_path / "run"
+    finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=1, n_epochs=1), progress=False)
+    torch.save({"format": "f1tenth_h2h.ppo_resume", "version": 1, "policy": Plant()}, out / "last.pt")
+    with pytest.raises(TrainingError, match=r"last.pt is not a readable PPO resume file \(UnpicklingError.*"
+                                            r"weights_only=True"):
+        finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=2, n_epochs=1), progress=False)
+    assert not marker.exists()
+
+    old = tmp_path / "old"  # a run folder of an older version: its SB3 last.zip is not loaded
+    old.mkdir()
+    (old / "last.zip").write_bytes(pickle.dumps(Plant()))
+    with pytest.raises(TrainingError, match=r"last.zip is the resume file of an older version.*not loaded"):
+        finetune_ppo(gru_ckpt, old, _config(scenario_file, iterations=1), progress=False)
+    assert not marker.exists()

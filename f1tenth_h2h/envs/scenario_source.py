@@ -47,6 +47,15 @@ class ScenarioSource:
         """Start the cycle again from the first scenario (a seeded reset does this)."""
         self._cursor = 0
 
+    @property
+    def position(self) -> int:
+        """How many scenarios the cycle has handed out; setting it goes on from there."""
+        return self._cursor
+
+    @position.setter
+    def position(self, value: int) -> None:
+        self._cursor = int(value)
+
     def __len__(self) -> int:
         return len(self.scenarios) if self.scenarios is not None else 0
 

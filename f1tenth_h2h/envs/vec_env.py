@@ -65,6 +65,7 @@ class H2HVecEnv(VecEnv):
         self._np_random, _ = seeding.np_random(seed)
         self._actions = np.zeros((n_envs, 2, 2))
         self._obs: dict[str, np.ndarray] | None = None
+        self._joint_start: dict[str, Any] | None = None  # what the latest start of all worlds began from
         space = observation_space(cfg.n_beams, cfg.lidar.range_max, self.track.length, view)
         super().__init__(n_envs, space, action_space())
 
@@ -91,6 +92,7 @@ class H2HVecEnv(VecEnv):
         self._actions[:, 1], faults = self.opponents.act(w.scenarios, opp_obs)  # (0, 0) where faulty
         obs, rew, term, trunc, outcomes = w.step(self._actions, faults=faults)
         self._obs = obs
+        self._joint_start = None  # the worlds have moved on from it
         dones = term | trunc
         ego_obs = self._ego_view()
         infos: list[dict] = [{} for _ in range(self.num_envs)]
@@ -104,7 +106,33 @@ class H2HVecEnv(VecEnv):
             ego_obs = self._ego_view()
         return ego_obs, rew[:, 0].astype(np.float32), dones, infos
 
+    def restart_state(self) -> dict[str, Any]:
+        """Where the scenario cycle and the reset RNG stand, for `restart` to start every world from.
+
+        If every world has just started together (a `reset`, or all worlds auto-reset on the
+        same step) it is the state that start began from, so `restart` replays it; otherwise
+        the state the next `reset` begins from. Plain ints and dicts: a resume file holds it.
+        """
+        return dict(self._joint_start) if self._joint_start is not None else self._reset_point()
+
+    def restart(self, state: dict[str, Any]) -> np.ndarray | dict[str, np.ndarray]:
+        """Start every world from a `restart_state`; returns the observations, as `reset` does.
+
+        The same scenarios, opponents and noise as in the env that state came from follow,
+        so a resumed training run goes on exactly as an uninterrupted one.
+        """
+        self.source.position = state["cursor"]
+        self._np_random.bit_generator.state = state["rng"]
+        self._reset_worlds(np.arange(self.num_envs))
+        self._reset_seeds()
+        self._reset_options()
+        return self._ego_view()
+
+    def _reset_point(self) -> dict[str, Any]:
+        return {"cursor": self.source.position, "rng": self._np_random.bit_generator.state}
+
     def _reset_worlds(self, idx: np.ndarray) -> None:
+        start = self._reset_point() if len(idx) == self.num_envs else None
         scenarios = self.source.take(len(idx), self._np_random)
         for i, sc in zip(idx, scenarios):
             self.opponents.reset(sc, world=int(i), seed=sc.seed)
@@ -112,6 +140,7 @@ class H2HVecEnv(VecEnv):
         self._obs = self.worlds.reset_worlds(idx, scenarios, seed=noise_seed)
         for i, sc in zip(idx, scenarios):
             self.reset_infos[i] = {"scenario": sc.to_dict()}
+        self._joint_start = start
 
     def _ego_view(self):
         ego = {k: v[:, 0] for k, v in self._obs.items()}

@@ -23,6 +23,19 @@ VERSION = 1
 SUFFIX = ".ckpt"
 
 
+def load_error_text(err: BaseException) -> str:
+    """One line saying why ``torch.load(weights_only=True)`` refused a file.
+
+    For a planted pickle that is the global it would have had to import, not torch's long
+    advice to retry with ``weights_only=False`` (which would run the planted code).
+    """
+    text = str(err)
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        text = text[text.index(marker):].splitlines()[0].split(". Please use")[0]
+    return f"{type(err).__name__}: {text.strip()}"
+
+
 def save_policy(path: str | os.PathLike, net: End2RaceNet, info: dict[str, Any] | None = None) -> Path:
     """Write ``net`` (config + weights on the CPU) and JSON-like ``info`` to ``path`` atomically."""
     doc = {
@@ -45,7 +58,7 @@ def read_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict[
     try:
         doc = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:
-        raise PolicyError(f"{path} is not a readable End2Race checkpoint ({type(err).__name__}: {err})") from err
+        raise PolicyError(f"{path} is not a readable End2Race checkpoint ({load_error_text(err)})") from err
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise PolicyError(f"{path}: format {found!r}, expected an End2Race checkpoint ({FORMAT!r})")

@@ -73,11 +73,13 @@ def read_sb3_policy(path: str | Path, device: str = "cpu") -> Any:
     action_space = _box(path, "action_space", data.get("action_space"), bounds=True)
     if data.get("use_sde"):
         kwargs = {**kwargs, "use_sde": True}
+    from f1tenth_h2h.policies.checkpoint import load_error_text
+
     try:
         state = torch.load(io.BytesIO(weights), map_location=device, weights_only=True)
     except Exception as err:  # noqa: BLE001 - the unpickler refused: say so, whatever it raised
         raise AgentError(f"{path}: policy.pth is not a plain state dict (weights_only loading refused it: "
-                         f"{type(err).__name__}: {err}); {TRUST_HINT}") from err
+                         f"{load_error_text(err)}); {TRUST_HINT}") from err
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise AgentError(f"{path}: policy.pth holds {type(state).__name__}, not a state dict of tensors")
     try:

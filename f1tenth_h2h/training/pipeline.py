@@ -12,7 +12,7 @@ stages, redoes nothing already done. A run folder::
     bc/gru/           train_bc output (policy.ckpt, curve.csv, last.pt, tb/)
     ablation/<v>/     the ablation variants' train_bc outputs (and a GRU row of their epoch
                       count when that differs from the main BC run's)
-    ppo/<core>/       finetune_ppo output (policy.ckpt, curve.csv, last.zip, tb/)
+    ppo/<core>/       finetune_ppo output (policy.ckpt, curve.csv, last.pt, tb/)
     report/           tables (.md/.csv/.json), figures, overtake.gif, results.md
 
 Presets: ``smoke`` (seconds: CI's end-to-end check), ``quick`` (a 2-core CPU in under an

@@ -14,7 +14,11 @@ Output folder (``out_dir``):
 
 * ``run.json``     the config and the BC checkpoint it started from (resuming checks it)
 * ``curve.csv``    one row per iteration (`CURVE_COLUMNS`), rewritten atomically
-* ``last.zip``     the SB3 model after the last finished iteration (resume point)
+* ``last.pt``      resume state after the last finished iteration: policy and optimizer
+  state dicts, counters, RNG states and the env's scenario-cycle position, a plain
+  ``torch.save`` dict read with ``torch.load(weights_only=True)`` (no pickled code runs).
+  A resumed run reproduces an uninterrupted one bit for bit on the CPU (with
+  ``align_episodes``, every iteration starts all worlds afresh, so nothing mid-episode is lost)
 * ``policy.ckpt``  the fine-tuned actor as an End2Race checkpoint (`save_policy`), at the end
 * ``snapshots/iter_NNNN.ckpt`` every ``snapshot_every`` iterations; ``tb/`` TensorBoard
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -35,11 +40,14 @@ import numpy as np
 from f1tenth_h2h.atomic import atomic_write, write_json
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import PolicyError, TrainingError
-from f1tenth_h2h.training.runs import config_differences, resolve_device, write_curve
+from f1tenth_h2h.training.runs import config_differences, resolve_device, rng_states, set_rng_states, write_curve
 
 _REWARD = RewardConfig()
 RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads")
 """Config fields that may differ when a run is resumed."""
+RESUME_FILE = "last.pt"
+RESUME_FORMAT = "f1tenth_h2h.ppo_resume"
+RESUME_VERSION = 1
 
 CURVE_COLUMNS = (
     "iteration", "timesteps", "episodes", "safety_pct", "overtake_pct", "follow_pct", "collision_pct",
@@ -166,7 +174,7 @@ class PPOResult:
 
     out_dir: Path
     policy_path: Path  # policy.ckpt (End2Race checkpoint)
-    model_path: Path  # last.zip (SB3 RecurrentPPO model)
+    model_path: Path  # last.pt (resume state, `RESUME_FORMAT`)
     curve_path: Path  # curve.csv
     iterations: int  # iterations done in total
     iterations_this_run: int
@@ -338,7 +346,6 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     `TrainingError` naming the fields. Writes the files listed in the module docstring.
     """
     import torch
-    from sb3_contrib import RecurrentPPO
     from tqdm.auto import tqdm
 
     from f1tenth_h2h.envs.vec_env import H2HVecEnv
@@ -357,44 +364,42 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     scenarios = _scenarios(config, track)
     n_envs = config.n_envs or len(scenarios)
     run = _run_doc(config, bc_path, net.config.to_dict(), n_envs)
-    run_path, curve_path, model_path = out / "run.json", out / "curve.csv", out / "last.zip"
+    run_path, curve_path, model_path = out / "run.json", out / "curve.csv", out / RESUME_FILE
 
     steps_per_iter = n_envs * config.n_steps
     done = 0
+    if (out / "last.zip").exists() and not model_path.exists():
+        raise TrainingError(f"{out / 'last.zip'} is the resume file of an older version of this package, an SB3 "
+                            "zip that only SB3's unpickling loader reads (it can run code stored in the file), so it "
+                            "is not loaded; use a new out_dir, or delete last.zip to restart this run from the BC "
+                            "checkpoint")
     if model_path.exists():
         if not run_path.is_file():
-            raise TrainingError(f"{out} has last.zip but no run.json; it is not a PPO run folder of this package")
+            raise TrainingError(f"{out} has {RESUME_FILE} but no run.json; it is not a PPO run folder of this package")
         _check_same_run(out, json.loads(run_path.read_text()), run)
     out.mkdir(parents=True, exist_ok=True)
 
     reward = config.reward()
-    env_seed = config.seed
-    if model_path.exists():
-        model = RecurrentPPO.load(str(model_path), device=device)
-        done = model.num_timesteps // steps_per_iter
-        env_seed = config.seed + 1_000_003 * done  # fresh noise after a resume
-        shift = (done * n_envs) % len(scenarios)  # go on in the scenario cycle
-        scenarios = scenarios[shift:] + scenarios[:shift]
-    env = H2HVecEnv(track, n_envs, scenarios, reward=reward, seed=env_seed)
+    resume = _read_resume(model_path, device) if model_path.exists() else None
+    env = H2HVecEnv(track, n_envs, scenarios, reward=reward, seed=config.seed)
     dt = env.worlds.config.control_dt
     longest = max(int(round(sc.duration / dt)) for sc in scenarios)
     if config.align_episodes and config.n_steps < longest:
         raise TrainingError(f"align_episodes needs n_steps >= the longest scenario ({longest} steps at "
                             f"{1 / dt:g} Hz); got n_steps={config.n_steps}. Raise n_steps or set align_episodes=False")
 
-    if done:
-        model.set_env(env)
-        model.set_random_seed(env_seed)
-    else:
+    if resume is None:
         write_json(run_path, run)
-        model = recurrent_ppo_from_network(
-            net, env, critic=config.critic, action_std=config.action_std,
-            learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
-            n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
-            clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
-            max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
-            seed=config.seed, device=device, verbose=0,
-        )
+    model = recurrent_ppo_from_network(
+        net, env, critic=config.critic, action_std=config.action_std,
+        learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
+        n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
+        seed=config.seed, device=device, verbose=0,
+    )
+    if resume is not None:
+        done = _restore(model, env, resume, steps_per_iter, model_path)
     use_episode_spanning_buffer(model)  # sequences run across episode starts: no 4x padding after crashes
     model.set_logger(_logger(out))
     rows = [r for r in read_curve(curve_path) if r["iteration"] <= done]  # curve may be one row ahead
@@ -425,7 +430,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
                 model.logger.record(f"h2h/{k}", v)
             model.logger.dump(step=model.num_timesteps)
             write_curve(curve_path, CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs this iteration
-            atomic_write(model_path, lambda f: model.save(f))
+            _save_resume(model_path, model, env, config, done)
             if config.snapshot_every and done % config.snapshot_every == 0:
                 _save_actor(out / "snapshots" / f"iter_{done:04d}.ckpt", model, config, run, bc_info, done, row)
             bar.update(1)
@@ -440,6 +445,68 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     return PPOResult(out_dir=out, policy_path=policy_path, model_path=model_path, curve_path=curve_path,
                      iterations=done, iterations_this_run=done - start_done, timesteps=int(model.num_timesteps),
                      last=rows[-1] if rows else {})
+
+
+def _save_resume(path: Path, model, env, config: PPOConfig, iterations: int) -> Path:
+    """Write what resuming needs as a plain ``torch.save`` dict of tensors, lists and numbers."""
+    import torch
+
+    states = model._last_lstm_states
+    doc = {
+        "format": RESUME_FORMAT, "version": RESUME_VERSION, "iterations": iterations,
+        "ppo_config": config.to_dict(),
+        "num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
+        "episode_num": int(model._episode_num),
+        "policy": {k: v.detach().cpu().clone() for k, v in model.policy.state_dict().items()},
+        "optimizer": model.policy.optimizer.state_dict(),
+        "lstm_states": [t.detach().cpu().clone() for t in (*states.pi, *states.vf)],
+        "env": env.restart_state(),
+        "rng": rng_states(),
+    }
+    buffer = io.BytesIO()
+    torch.save(doc, buffer)
+    return atomic_write(path, lambda f: f.write(buffer.getvalue()))
+
+
+def _read_resume(path: Path, device: str) -> dict[str, Any]:
+    """The resume dict of ``path`` (``weights_only=True``: a planted pickle is refused, not run)."""
+    import torch
+
+    from f1tenth_h2h.policies.checkpoint import load_error_text
+
+    try:
+        doc = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unreadable file: one clear error
+        raise TrainingError(f"{path} is not a readable PPO resume file ({load_error_text(err)}); it is read "
+                            "with torch.load(weights_only=True), which refuses pickled objects") from err
+    if not isinstance(doc, dict) or doc.get("format") != RESUME_FORMAT or doc.get("version") != RESUME_VERSION:
+        found = (doc.get("format"), doc.get("version")) if isinstance(doc, dict) else type(doc).__name__
+        raise TrainingError(f"{path}: format {found!r}, expected a PPO resume file ({RESUME_FORMAT!r}, "
+                            f"version {RESUME_VERSION})")
+    return doc
+
+
+def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path) -> int:
+    """Put the model, the env and the RNGs back where the run stood; returns the iterations done."""
+    import torch
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    if doc["num_timesteps"] != doc["iterations"] * steps_per_iter:
+        raise TrainingError(f"{path}: {doc['num_timesteps']} timesteps after {doc['iterations']} iterations do not fit "
+                            f"{steps_per_iter} steps per iteration")
+    try:
+        model.policy.load_state_dict(doc["policy"])
+        model.policy.optimizer.load_state_dict(doc["optimizer"])
+    except (RuntimeError, ValueError, KeyError) as err:
+        raise TrainingError(f"{path}: the stored policy does not fit this run's network: {err}") from err
+    model.num_timesteps, model._n_updates, model._episode_num = (
+        int(doc["num_timesteps"]), int(doc["n_updates"]), int(doc["episode_num"]))
+    h_pi, c_pi, h_vf, c_vf = (torch.as_tensor(t, device=model.device) for t in doc["lstm_states"])
+    model._last_lstm_states = RNNStates((h_pi, c_pi), (h_vf, c_vf))
+    model._last_obs = env.restart(doc["env"])  # the episodes the uninterrupted run starts next
+    model._last_episode_starts = np.ones(env.num_envs, dtype=bool)
+    set_rng_states(doc["rng"])
+    return int(doc["iterations"])
 
 
 def _train_actor(model, actor: bool, std: bool) -> None:

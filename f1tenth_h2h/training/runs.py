@@ -36,3 +36,40 @@ def resolve_device(name: str, owner: str) -> str:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise TrainingError(f"{owner}.device={name!r} but CUDA is not available; use 'cpu' or 'auto'")
     return name
+
+
+def rng_states() -> dict[str, Any]:
+    """The global RNG states a training step draws from (python, numpy, torch CPU and CUDA).
+
+    As tensors, lists and numbers only, so a resume file holding them loads with
+    ``torch.load(weights_only=True)``.
+    """
+    import random
+
+    import numpy as np
+    import torch
+
+    kind, key, pos, has_gauss, gauss = np.random.get_state()
+    version, state, gauss_next = random.getstate()
+    return {
+        "python": {"version": version, "state": list(state), "gauss_next": gauss_next},
+        "numpy": {"kind": kind, "key": torch.from_numpy(key.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "gauss": float(gauss)},
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+
+
+def set_rng_states(states: dict[str, Any]) -> None:
+    """Put back what `rng_states` returned, so the run draws the same numbers as before."""
+    import random
+
+    import numpy as np
+    import torch
+
+    py, npy = states["python"], states["numpy"]
+    random.setstate((py["version"], tuple(py["state"]), py["gauss_next"]))
+    np.random.set_state((npy["kind"], npy["key"].numpy().astype(np.uint32), npy["pos"], npy["has_gauss"], npy["gauss"]))
+    torch.set_rng_state(states["torch"].cpu())
+    if states["cuda"] and torch.cuda.is_available() and len(states["cuda"]) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all([s.cpu() for s in states["cuda"]])
