@@ -118,3 +118,31 @@ def test_episode_export_gif_and_figure(tmp_path):
     fig_path = tmp_path / "fig.png"
     trajectory_figure(ep["track"], ep["ego"], ep["opponent"], fig_path, title="test")
     assert fig_path.stat().st_size > 1000
+
+
+class Unbuildable:
+    """An opponent whose constructor raises."""
+
+    def __init__(self):
+        raise RuntimeError("licence check failed")
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, obs):
+        return (0.0, 1.0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_opponent_that_cannot_be_built_faults_only_its_own_scenarios(workers):
+    innocent = scenarios(3)
+    spec = f"{__name__}:Unbuildable"  # a spawned worker imports it by name, too
+    scs = innocent[:1] + scenarios(1, opponent=spec) + innocent[1:]
+    res = evaluate("pure_pursuit", scs, workers=workers, batch_size=4, progress=False)  # one chunk
+    alone = evaluate("pure_pursuit", innocent, workers=1, batch_size=4, progress=False)
+    assert [r["scenario_id"] for r in res.records] == ["t/0", "t/0", "t/1", "t/2"]
+    broken = res.records[1]
+    assert broken["outcome"] == "opponent_fault" and broken["steps"] == 1
+    assert broken["opponent_fault"].startswith(f"opponent agent {spec!r} could not be built")
+    assert "RuntimeError: licence check failed" in broken["opponent_fault"]
+    assert [res.records[i] for i in (0, 2, 3)] == alone.records

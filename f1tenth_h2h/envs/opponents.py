@@ -58,12 +58,22 @@ class OpponentPool:
         return SafeAgent(agent, role="opponent")
 
     def agent_for(self, scenario, world: int = 0):
-        """The (cached, fault-wrapped) opponent agent of ``world`` running ``scenario``."""
+        """The (cached, fault-wrapped) opponent agent of ``world`` running ``scenario``.
+
+        An opponent whose constructor raises becomes an `UnbuiltOpponent`: its scenarios end
+        as ``opponent_fault`` at their first step, and the other worlds run on.
+        """
+        from f1tenth_h2h.errors import AgentError
+
         key = opponent_key(scenario)
         if key in self._shared:
             return self._shared[key]
         if (key, world) not in self._own:
-            agent = self._build(scenario)
+            try:
+                agent = self._build(scenario)
+            except AgentError as err:  # make_agent wraps every constructor failure in AgentError
+                self._shared[key] = UnbuiltOpponent(scenario.opponent, err)
+                return self._shared[key]
             if getattr(agent.agent, "batched", False) and not getattr(agent.agent, "recurrent", False):
                 self._shared[key] = agent
                 return agent
@@ -99,3 +109,25 @@ class OpponentPool:
             for w, e in zip(worlds, errs):
                 faults[w] = self._pending.pop(w, None) or e
         return actions, faults
+
+
+class UnbuiltOpponent:
+    """Stands in for an opponent whose constructor raised: every call reports that as a fault.
+
+    Behaves as a `SafeAgent` (``reset`` and ``act_batch`` return fault descriptions), so the
+    scenarios that asked for it end as ``opponent_fault`` while those of other opponents,
+    in the same batch of worlds, are unaffected.
+    """
+
+    FALLBACK = np.array([0.0, 0.0])
+
+    def __init__(self, spec: Any, error: BaseException) -> None:
+        self.agent = None
+        self.fault = f"opponent agent {spec!r} could not be built: {error}"
+
+    def reset(self, seed: int | None = None) -> str:
+        return self.fault
+
+    def act_batch(self, obs_batch: dict) -> tuple[np.ndarray, list[str]]:
+        k = len(obs_batch["scan"])
+        return np.tile(self.FALLBACK, (k, 1)), [self.fault] * k
