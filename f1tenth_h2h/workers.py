@@ -10,18 +10,45 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 
+PARENT_POLL_SECONDS = 0.5
+"""How often a worker checks that the process that started it is still alive."""
 
-def _share_cores(threads: int) -> None:
-    """Worker initializer: limit numba to this worker's share of the cores."""
+
+def exit_with_parent(parent_pid: int, interval: float = PARENT_POLL_SECONDS) -> threading.Thread:
+    """End this process as soon as ``parent_pid`` is no longer its parent (it died).
+
+    A SIGKILLed parent cannot shut its pool down, and spawned workers would otherwise run
+    on for minutes, adopted by PID 1. A daemon thread polls ``os.getppid()``; when the parent
+    is gone the worker exits at once (``os._exit``: nothing waits on a dead parent's queues).
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="f1tenth_h2h-parent-watchdog", daemon=True)
+    thread.start()
+    return thread
+
+
+def _share_cores(threads: int, parent_pid: int | None = None) -> None:
+    """Worker initializer: exit with the parent, and limit numba to this worker's share of the cores."""
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     import numba
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of ``workers`` spawned processes, each with ``cores // workers`` numba threads."""
+    """A pool of ``workers`` spawned processes, each with ``cores // workers`` numba threads.
+
+    The workers exit by themselves if this process dies (`exit_with_parent`).
+    """
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     threads = max(1, (os.cpu_count() or 1) // int(workers))
@@ -29,7 +56,7 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
         max_workers=int(workers),
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_share_cores,
-        initargs=(threads,),
+        initargs=(threads, os.getpid()),
     )
 
 
