@@ -35,7 +35,7 @@ def exit_with_parent(parent_pid: int, interval: float = PARENT_POLL_SECONDS) -> 
     return thread
 
 
-def _share_cores(threads: int, parent_pid: int | None = None) -> None:
+def share_cores(threads: int, parent_pid: int | None = None) -> None:
     """Worker initializer: exit with the parent, and limit numba to this worker's share of the cores."""
     if parent_pid is not None:
         exit_with_parent(parent_pid)
@@ -55,7 +55,7 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
         max_workers=int(workers),
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=_share_cores,
+        initializer=share_cores,
         initargs=(threads, os.getpid()),
     )
 

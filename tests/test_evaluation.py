@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import time
 
 import numpy as np
 import pytest
@@ -51,8 +52,10 @@ def test_evaluate_in_parallel_workers_matches_serial():
     assert a.records == b.records
 
 
-class Exploding:
-    """An opponent that raises after a few steps."""
+class _MisbehavesAfter:
+    """An opponent that drives for ``steps`` steps, then calls ``misbehave`` at every step."""
+
+    steps = 3
 
     def __init__(self):
         self.n = 0
@@ -62,9 +65,34 @@ class Exploding:
 
     def act(self, obs):
         self.n += 1
-        if self.n > 3:
-            raise RuntimeError("sensor fusion exploded")
+        if self.n > self.steps:
+            self.misbehave()
         return (0.0, 1.0)
+
+
+class Exploding(_MisbehavesAfter):
+    """An opponent that raises after a few steps."""
+
+    def misbehave(self):
+        raise RuntimeError("sensor fusion exploded")
+
+
+class Sleepy(_MisbehavesAfter):
+    """An opponent whose steps after the first take 0.3 s."""
+
+    steps = 1
+
+    def misbehave(self):
+        time.sleep(0.3)
+
+
+class Hanging(_MisbehavesAfter):
+    """An opponent whose second step does not return within a test."""
+
+    steps = 1
+
+    def misbehave(self):
+        time.sleep(600)
 
 
 def test_faulty_opponent_does_not_kill_the_run():
@@ -146,3 +174,16 @@ def test_opponent_that_cannot_be_built_faults_only_its_own_scenarios(workers):
     assert broken["opponent_fault"].startswith(f"opponent agent {spec!r} could not be built")
     assert "RuntimeError: licence check failed" in broken["opponent_fault"]
     assert [res.records[i] for i in (0, 2, 3)] == alone.records
+
+
+def test_slow_opponent_step_ends_its_episode_as_a_timeout():
+    innocent = scenarios(2)
+    scs = innocent[:1] + scenarios(1, opponent=f"{__name__}:Sleepy") + innocent[1:]
+    res = evaluate("pure_pursuit", scs, batch_size=3, progress=False, opponent_step_timeout=0.1)
+    slow = res.records[1]
+    assert slow["outcome"] == "opponent_fault" and slow["steps"] == 2  # the first (warm-up) call is not timed
+    assert slow["opponent_fault"].startswith("timeout: opponent agent Sleepy took 0.3")
+    assert slow["opponent_fault"].endswith("s for one step; the limit is 0.1 s")
+    assert [res.records[i] for i in (0, 2)] == evaluate("pure_pursuit", innocent, batch_size=3, progress=False).records
+    with pytest.raises(Exception, match=r"opponent_step_timeout must be a positive number of seconds or None, got 0"):
+        evaluate("pure_pursuit", innocent, progress=False, opponent_step_timeout=0)

@@ -6,6 +6,7 @@ not installed. Every backend must give the same records / rollouts for the same 
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 import pytest
@@ -162,3 +163,22 @@ def test_bad_arguments_raise_clearly():
         ShardedVecEnv(TRACK, n_envs=2, n_shards=3, backend="local")
     with pytest.raises(ValueError, match=re.escape("backend must be one of ('process', 'ray', 'local')")):
         ShardedVecEnv(TRACK, n_envs=2, backend="threads")
+
+
+def test_process_backend_kills_a_stuck_worker_and_records_its_scenarios_as_timeouts(local_records):
+    from test_evaluation import Hanging  # a spawned worker imports it by this name too
+
+    stuck = [Scenario(track=TRACK, s0=3.0, delta_s0=3.0, r_opp="center", alpha_opp=0.4, duration=1.0, seed=0,
+                      scenario_id="stuck/0", opponent=f"{Hanging.__module__}:Hanging")]
+    scs = stuck + scenarios()[:5]  # chunks: [stuck, 0, 1] and [2, 3, 4], one per worker
+    start = time.monotonic()
+    res = evaluate("pure_pursuit", scs, backend="process", workers=2, batch_size=3, progress=False,
+                   opponent_step_timeout=0.2)  # killed once its call has run 2 × 0.2 + 1 s
+    assert time.monotonic() - start < 300  # not the 600 s the opponent sleeps
+    killed = res.records[:3]
+    assert [r["scenario_id"] for r in killed] == ["stuck/0", f"{TRACK}/0", f"{TRACK}/1"]
+    for r in killed:
+        assert r["outcome"] == "opponent_fault" and r["opponent_fault"].startswith("timeout: an opponent call ran")
+        assert "was killed" in r["opponent_fault"]
+    assert res.records[3:] == local_records[2:5]
+    assert res.summary["opponent_faults"] == 3

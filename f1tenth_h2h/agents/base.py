@@ -8,13 +8,25 @@ An agent is anything with ``reset(seed=None)`` and ``act(obs) -> (steer, speed)`
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol, runtime_checkable
+import time
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
 from f1tenth_h2h.errors import AgentError
 
 from f1tenth_h2h.limits import ACTION_HIGH, ACTION_LOW, SPEED_MAX, SPEED_MIN, STEER_LIMIT  # noqa: F401 (re-exported)
+
+DEFAULT_STEP_TIMEOUT = 10.0
+"""Seconds one opponent call (a step of one world, or of all worlds sharing a batched
+agent) may take before its episode ends as ``opponent_fault: timeout``. Generous: the
+slowest built-in opponent, the lattice planner batched over 40 worlds, takes about 0.1 s
+(1.5 s at worst seen, on two busy cores)."""
+
+_CALL_CLOCK: Any = None
+"""In an evaluation worker, a shared ``multiprocessing.Value('d')`` that holds the
+``time.monotonic()`` start of the timed opponent call in progress (0 when none), so the
+parent can kill a worker whose opponent never returns (see `set_call_clock`)."""
 
 _NAMES = ("steer", "speed")
 _TOLERANCE = 1e-5  # float32 rounding of the limits (np.float32(0.4189) > 0.4189) is not a fault
@@ -95,6 +107,21 @@ def clip_action(action: Any) -> np.ndarray:
     return np.clip(arr, ACTION_LOW, ACTION_HIGH)
 
 
+def set_call_clock(clock: Any) -> None:
+    """Publish the start of every timed `SafeAgent` call in ``clock`` (``.value``; ``None`` = off)."""
+    global _CALL_CLOCK
+    _CALL_CLOCK = clock
+
+
+def check_step_timeout(value: Any, name: str = "step_timeout") -> float | None:
+    """``value`` as a positive finite number of seconds, or ``None`` (no limit)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise AgentError(f"{name} must be a positive number of seconds or None, got {value!r}")
+    return float(value)
+
+
 class SafeAgent:
     """Runs an agent so that its failures become a fault description instead of a crash.
 
@@ -105,13 +132,37 @@ class SafeAgent:
     Args:
         agent: any :class:`Agent`.
         role: who the agent is, used in fault messages (``"opponent"``).
+        step_timeout: seconds one ``act``/``act_batch`` call may take; a slower call is a
+            fault starting ``"timeout:"``. The first call is not timed (it may compile
+            kernels). ``None`` = no limit. A call that never returns cannot be stopped in
+            this process; the ``"process"`` evaluation backend kills its worker.
     """
 
     FALLBACK = np.array([0.0, 0.0])
 
-    def __init__(self, agent: Agent, role: str = "opponent") -> None:
+    def __init__(self, agent: Agent, role: str = "opponent", step_timeout: float | None = None) -> None:
         self.agent = agent
         self.source = f"{role} agent {agent_name(agent)}"
+        self.step_timeout = check_step_timeout(step_timeout)
+        self._warm = False
+
+    def _timed(self, call: Callable[[], Any]) -> tuple[Any, str | None]:
+        """``call()``'s result and a timeout fault if it ran past `step_timeout` (exceptions pass)."""
+        timed = self.step_timeout is not None and self._warm
+        self._warm = True
+        clock = _CALL_CLOCK if timed else None
+        start = time.perf_counter()
+        if clock is not None:
+            clock.value = time.monotonic()
+        try:
+            out = call()
+        finally:
+            if clock is not None:
+                clock.value = 0.0
+        took = time.perf_counter() - start
+        if timed and took > self.step_timeout:
+            return out, f"timeout: {self.source} took {took:.3g} s for one step; the limit is {self.step_timeout:g} s"
+        return out, None
 
     def reset(self, seed: int | None = None) -> str | None:
         """Reset the wrapped agent; return a fault description if it raised."""
@@ -124,9 +175,11 @@ class SafeAgent:
     def act(self, obs: dict) -> tuple[np.ndarray, str | None]:
         """``(action (2,), fault)``; ``fault`` is ``None`` when the agent behaved."""
         try:
-            raw = self.agent.act(obs)
+            raw, late = self._timed(lambda: self.agent.act(obs))
         except Exception as err:  # noqa: BLE001
             return self.FALLBACK.copy(), f"{self.source} raised {type(err).__name__}: {err}"
+        if late is not None:
+            return self.FALLBACK.copy(), late
         arr, problem = _check(raw, self.source)
         if problem is not None:
             return self.FALLBACK.copy(), problem
@@ -140,9 +193,12 @@ class SafeAgent:
             return np.array([a for a, _ in pairs]).reshape(k, 2), [f for _, f in pairs]
         actions = np.tile(self.FALLBACK, (k, 1))
         try:
-            raw = np.asarray(self.agent.act_batch(obs_batch), dtype=np.float64)
+            raw, late = self._timed(lambda: self.agent.act_batch(obs_batch))
+            raw = np.asarray(raw, dtype=np.float64)
         except Exception as err:  # noqa: BLE001
             return actions, [f"{self.source} raised {type(err).__name__}: {err}"] * k
+        if late is not None:
+            return actions, [late] * k
         if raw.shape != (k, 2):
             return actions, [f"{self.source} returned batched actions of shape {raw.shape}; expected ({k}, 2)"] * k
         # vectorised check; only rows that fail get the (slow) per-row description

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT, check_step_timeout
 from f1tenth_h2h.envs.observations import select
 
 
@@ -32,11 +33,14 @@ class OpponentPool:
     Args:
         track: the env's track (passed to agent constructors that take ``track``).
         sim_config: the simulator's config (its LiDAR, for agents that take ``lidar``).
+        step_timeout: seconds one opponent call may take before that episode ends as
+            ``opponent_fault`` ``"timeout: ..."`` (`SafeAgent`); ``None`` = no limit.
     """
 
-    def __init__(self, track, sim_config) -> None:
+    def __init__(self, track, sim_config, step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> None:
         self.track = track
         self.sim_config = sim_config
+        self.step_timeout = check_step_timeout(step_timeout)
         self._shared: dict[tuple, Any] = {}
         self._own: dict[tuple, Any] = {}
         self._pending: dict[int, str] = {}
@@ -55,7 +59,7 @@ class OpponentPool:
             speed_cap=scenario.opponent_speed_cap,
             seed=scenario.seed,
         )
-        return SafeAgent(agent, role="opponent")
+        return SafeAgent(agent, role="opponent", step_timeout=self.step_timeout)
 
     def agent_for(self, scenario, world: int = 0):
         """The (cached, fault-wrapped) opponent agent of ``world`` running ``scenario``.

@@ -13,14 +13,19 @@ thread, as a process-pool worker on a one-core share does.
 """
 from __future__ import annotations
 
+import multiprocessing
+import os
+import pickle
+import time
 import traceback
 from abc import ABC, abstractmethod
-from concurrent.futures import as_completed
+from collections import deque
 from dataclasses import dataclass
+from multiprocessing.connection import wait
 from typing import Any, Callable, Iterator, Sequence
 
-from f1tenth_h2h.errors import EvaluationError  # noqa: F401 (re-exported: raised by evaluate)
-from f1tenth_h2h.workers import RAY_INSTALL_HINT, import_ray, init_ray, process_pool  # noqa: F401
+from f1tenth_h2h.errors import EvaluationError, F1TenthH2HError  # noqa: F401 (re-exported: raised by evaluate)
+from f1tenth_h2h.workers import RAY_INSTALL_HINT, import_ray, init_ray, process_pool, share_cores  # noqa: F401
 
 BACKENDS = ("local", "process", "ray")
 
@@ -33,6 +38,10 @@ class ChunkOutcome:
     result: Any = None
     error: BaseException | None = None
     traceback: str = ""
+
+
+class WorkerTimeout(F1TenthH2HError):
+    """A process-backend worker was killed: an opponent call in it ran past ``stuck_after`` seconds."""
 
 
 class Backend(ABC):
@@ -62,32 +71,147 @@ class LocalBackend(Backend):
 
 
 class ProcessBackend(Backend):
-    """A pool of ``workers`` spawned processes (`f1tenth_h2h.workers.process_pool`)."""
+    """A pool of ``workers`` spawned processes, each with its share of the cores for numba.
+
+    Args:
+        workers: processes.
+        stuck_after: seconds an opponent call may run before its worker is killed (the call
+            cannot be interrupted in the worker); that call's chunk yields a `WorkerTimeout`
+            and a fresh worker takes the remaining chunks. ``None`` = never kill.
+            `evaluate` sets it from its ``opponent_step_timeout`` when left ``None``.
+
+    Workers exit by themselves if this process dies (`f1tenth_h2h.workers.exit_with_parent`).
+    """
 
     name = "process"
+    POLL_SECONDS = 0.1
 
-    def __init__(self, workers: int = 2) -> None:
+    def __init__(self, workers: int = 2, stuck_after: float | None = None) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if stuck_after is not None and not (isinstance(stuck_after, (int, float)) and stuck_after > 0):
+            raise ValueError(f"stuck_after must be a positive number of seconds or None, got {stuck_after!r}")
         self.workers = workers
+        self.stuck_after = stuck_after
 
     def __repr__(self) -> str:
-        return f"ProcessBackend(workers={self.workers})"
+        return f"ProcessBackend(workers={self.workers}, stuck_after={self.stuck_after})"
 
     def map(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[ChunkOutcome]:
-        with process_pool(self.workers) as pool:
-            futures = {pool.submit(fn, *args): i for i, args in enumerate(args_list)}
+        todo = deque(enumerate(args_list))
+        threads = max(1, (os.cpu_count() or 1) // self.workers)
+        pool = [_Worker(threads) for _ in range(min(self.workers, len(todo)))]
+        try:
+            while todo or any(w.task is not None for w in pool):
+                for w in pool:
+                    if w.task is None and todo:
+                        w.submit(fn, *todo.popleft())
+                busy = [w for w in pool if w.task is not None]
+                ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy], self.POLL_SECONDS)
+                for k, w in enumerate(pool):
+                    if w.task is None:
+                        continue
+                    outcome = None
+                    if w.conn in ready:
+                        outcome = w.receive()
+                    elif w.process.sentinel in ready:
+                        outcome = w.died()
+                    elif self.stuck_after is not None and w.stuck_for() > self.stuck_after:
+                        outcome = w.kill_stuck(self.stuck_after)
+                    if outcome is None:
+                        continue
+                    if not w.process.is_alive():  # a dead or killed worker: replace it if work is left
+                        w.close()
+                        if todo:
+                            pool[k] = _Worker(threads)
+                    yield outcome
+        finally:
+            for w in pool:
+                w.close()
+
+
+class _Worker:
+    """One spawned worker process of `ProcessBackend`, its pipe, and its opponent-call clock."""
+
+    def __init__(self, threads: int) -> None:
+        ctx = multiprocessing.get_context("spawn")  # never fork: numba's OpenMP layer aborts
+        self.clock = ctx.Value("d", 0.0, lock=False)
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, args=(child, self.clock, threads, os.getpid()))
+        self.process.start()
+        child.close()
+        self.task: int | None = None
+
+    def submit(self, fn: Callable, index: int, args: tuple) -> None:
+        self.clock.value = 0.0
+        self.conn.send((index, fn, args))
+        self.task = index
+
+    def stuck_for(self) -> float:
+        """Seconds the timed opponent call in progress has run (0 when none)."""
+        started = self.clock.value
+        return time.monotonic() - started if started > 0 else 0.0
+
+    def receive(self) -> ChunkOutcome:
+        index, self.task = self.task, None
+        try:
+            _, result, error, text = self.conn.recv()
+        except (EOFError, OSError) as err:
+            return ChunkOutcome(index, error=err, traceback=f"worker pid {self.process.pid} died: {err!r}")
+        return ChunkOutcome(index, result, error, text)
+
+    def died(self) -> ChunkOutcome:
+        index, self.task = self.task, None
+        self.process.join(1.0)
+        text = f"worker pid {self.process.pid} died with exit code {self.process.exitcode} while running it"
+        return ChunkOutcome(index, error=RuntimeError(text), traceback=text)
+
+    def kill_stuck(self, limit: float) -> ChunkOutcome:
+        index, self.task = self.task, None
+        took = self.stuck_for()
+        self.process.kill()
+        self.process.join(5.0)
+        text = (f"timeout: an opponent call ran {took:.3g} s (stuck_after={limit:g} s); "
+                f"its worker (pid {self.process.pid}) was killed")
+        return ChunkOutcome(index, error=WorkerTimeout(text), traceback=text)
+
+    def close(self) -> None:
+        if self.process.is_alive():
             try:
-                for fut in as_completed(futures):
-                    err = fut.exception()
-                    if err is None:
-                        yield ChunkOutcome(futures[fut], fut.result())
-                    else:  # the worker's traceback travels as the exception's cause
-                        text = "".join(traceback.format_exception(err))
-                        yield ChunkOutcome(futures[fut], error=err, traceback=text)
-            finally:
-                for fut in futures:
-                    fut.cancel()
+                self.conn.send(None)
+            except (OSError, ValueError):
+                pass
+            self.process.join(0.5 if self.task is None else 0.0)
+            if self.process.is_alive():
+                self.process.kill()
+                self.process.join(5.0)
+        self.conn.close()
+
+
+def _worker_main(conn, clock, threads: int, parent_pid: int) -> None:
+    """A `ProcessBackend` worker: run ``(index, fn, args)`` tasks from ``conn`` until ``None``."""
+    from f1tenth_h2h.agents.base import set_call_clock
+
+    share_cores(threads, parent_pid)
+    set_call_clock(clock)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        index, fn, args = task
+        try:
+            reply = (index, fn(*args), None, "")
+        except Exception as err:  # noqa: BLE001 - reported per chunk by the caller
+            reply = (index, None, err, traceback.format_exc())
+        try:
+            pickle.dumps(reply)
+        except Exception as err:  # noqa: BLE001 - an unpicklable result or exception: send its text
+            reply = (index, None, RuntimeError(f"the chunk's {'error' if reply[2] else 'result'} cannot be sent "
+                                               f"back: {err}"), reply[3] or traceback.format_exc())
+        conn.send(reply)
 
 
 class RayBackend(Backend):

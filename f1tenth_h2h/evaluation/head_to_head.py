@@ -12,7 +12,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
+
+STUCK_FACTOR = 2.0
+"""The process backend kills a worker whose opponent call has run this many times the
+step timeout, plus one second (a merely slow call ends its episode in the worker)."""
 
 
 @dataclass
@@ -58,8 +63,12 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
-              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None) -> list[dict]:
+              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None,
+              opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> list[dict]:
     """Run scenarios of one track together in a batched simulator; one record each.
+
+    An opponent call slower than ``opponent_step_timeout`` seconds ends its episodes as
+    ``opponent_fault`` (``"timeout: ..."``); ``None`` = no limit.
 
     ``on_step(obs, actions, active)``, if given, sees every control step before it is
     simulated: the ``(K, 2, ...)`` observations, the ``(K, 2, 2)`` actions about to be
@@ -75,7 +84,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     track = load_track(scenarios[0].track)
     k = len(scenarios)
     worlds = HeadToHeadWorlds(track, k, sim_config=cfg)
-    opponents = OpponentPool(track, cfg)
+    opponents = OpponentPool(track, cfg, step_timeout=opponent_step_timeout)
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
@@ -100,6 +109,16 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     return records
 
 
+def timeout_records(scenarios: Sequence, message: str) -> list[dict[str, Any]]:
+    """Records of scenarios whose worker was killed with a stuck opponent: ``opponent_fault`` ``message``."""
+    from f1tenth_h2h.envs.outcomes import episode_outcome
+
+    nan = float("nan")
+    return [{**_scenario_columns(sc), **episode_outcome(gap=nan, collision_kinds=(None, None), opponent_fault=message),
+             "gap": nan, "progress": nan, "opponent_progress": nan, "mean_speed": nan, "opponent_mean_speed": nan,
+             "peak_lat_acc": nan, "time": nan, "steps": 0} for sc in scenarios]
+
+
 def _scenario_columns(scenario) -> dict[str, Any]:
     d = scenario.to_dict()
     return {k: d[k] for k in ("scenario_id", "track", "s0", "delta_s0", "r_opp", "alpha_opp", "opponent", "seed")}
@@ -115,6 +134,7 @@ def evaluate(
     progress: bool = True,
     sim_config=None,
     ego_kwargs: dict | None = None,
+    opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT,
 ) -> EvaluationResult:
     """Evaluate an ego agent head-to-head over scenarios.
 
@@ -132,6 +152,10 @@ def evaluate(
         progress: show a progress bar.
         sim_config: simulator options (default: 40 Hz, full 1440-beam scans).
         ego_kwargs: extra constructor arguments for the ego agent.
+        opponent_step_timeout: seconds one opponent call may take (default 10 s); a slower
+            one ends its episodes as ``opponent_fault`` ``"timeout: ..."``. On the process
+            backend a worker whose opponent call runs `STUCK_FACTOR` × that + 1 s is killed
+            and its chunk's scenarios are recorded so. ``None`` = no limit.
 
     Returns:
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
@@ -144,12 +168,16 @@ def evaluate(
     """
     from tqdm.auto import tqdm
 
-    from f1tenth_h2h.evaluation.backends import EvaluationError, make_backend
+    from f1tenth_h2h.agents.base import check_step_timeout
+    from f1tenth_h2h.evaluation.backends import EvaluationError, ProcessBackend, WorkerTimeout, make_backend
 
     scenarios = list(scenarios)
     if not scenarios:
         raise ValueError("no scenarios to evaluate")
+    timeout = check_step_timeout(opponent_step_timeout, "opponent_step_timeout")
     runner = make_backend(backend, workers)
+    if isinstance(runner, ProcessBackend) and runner.stuck_after is None and timeout is not None:
+        runner = ProcessBackend(runner.workers, stuck_after=STUCK_FACTOR * timeout + 1.0)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
     for i, sc in enumerate(scenarios):
@@ -160,9 +188,11 @@ def evaluate(
     errors: list[tuple[list[str], str]] = []
     first_error: BaseException | None = None
     bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
-    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs) for idx in chunks]
+    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, timeout) for idx in chunks]
     for out in runner.map(run_chunk, args):
         idx = chunks[out.index]
+        if isinstance(out.error, WorkerTimeout):  # a stuck opponent: its chunk's scenarios are opponent faults
+            out.result, out.error = timeout_records([scenarios[i] for i in idx], str(out.error)), None
         if out.error is None:
             for i, rec in zip(idx, out.result):
                 records[i] = rec
