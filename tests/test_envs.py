@@ -121,6 +121,22 @@ def test_start_poses_follow_the_scenario(track):
     assert obs["ego"]["scan"][beam] == pytest.approx(np.hypot(ox - ex, oy - ey) - 0.29, abs=0.15)
 
 
+def test_start_pose_cache_is_bounded_and_keeps_the_recent_poses(track, monkeypatch):
+    from f1tenth_h2h.envs import core
+
+    monkeypatch.setattr(core, "START_POSE_CACHE_SIZE", 8)
+    worlds = core.HeadToHeadWorlds(track, 1)
+    for i in range(30):  # random scenarios: every reset a new start
+        worlds.reset_worlds([0], [scenario(s0=0.5 * i)])
+    assert len(worlds._start_cache) == 8
+    worlds.reset_worlds([0], [scenario(s0=11.0)])  # the oldest entry, used again: moved to the back
+    worlds.reset_worlds([0], [scenario(s0=20.0)])  # evicts the least recently used one instead
+    assert (11.0, 3.0, "center", "left", TRACK) in worlds._start_cache
+    assert (11.5, 3.0, "center", "left", TRACK) not in worlds._start_cache
+    assert len(worlds._start_cache) == 8
+    np.testing.assert_allclose(worlds._start_poses(scenario(s0=11.0)), core.start_poses(track, scenario(s0=11.0)))
+
+
 def test_reward_is_progress_minus_collision():
     r = RewardConfig()
     np.testing.assert_allclose(r(np.array([1.0, 2.0]), np.array([False, True])), [0.01, 0.02 - 3.0])
@@ -220,6 +236,26 @@ def test_vecenv_matches_single_world_env(track):
                 break
             np.testing.assert_array_equal(o, vec_obs[t + 1][k])
             assert r == pytest.approx(vec_rew[t][k], abs=1e-6)
+
+
+def test_vecenv_restart_replays_a_joint_start_and_goes_on_from_a_reset_point(track):
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    scs = [scenario(s0=4.0 * i, seed=i, duration=0.25) for i in range(5)]  # 10 steps each
+    venv = H2HVecEnv(track, n_envs=2, scenarios=scs, seed=3)
+    venv.reset()
+    actions = np.tile([0.0, 2.0], (2, 1))
+    for _ in range(10):  # both worlds end on step 10 and start their next scenarios together
+        obs, _, dones, _ = venv.step(actions)
+    assert dones.all()
+    replay = venv.restart_state()
+    twin = H2HVecEnv(track, n_envs=2, scenarios=scs, seed=99)
+    np.testing.assert_array_equal(twin.restart(replay), obs)
+    venv.step(actions)  # mid-episode now: the state is where the next reset begins
+    ahead = venv.restart_state()
+    np.testing.assert_array_equal(twin.restart(ahead), venv.reset())
+    for _ in range(3):
+        np.testing.assert_array_equal(twin.step(actions)[0], venv.step(actions)[0])
 
 
 def test_vecenv_autoreset_each_world_on_its_own_step(track):

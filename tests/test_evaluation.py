@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import time
 
 import numpy as np
 import pytest
@@ -51,8 +52,10 @@ def test_evaluate_in_parallel_workers_matches_serial():
     assert a.records == b.records
 
 
-class Exploding:
-    """An opponent that raises after a few steps."""
+class _MisbehavesAfter:
+    """An opponent that drives for ``steps`` steps, then calls ``misbehave`` at every step."""
+
+    steps = 3
 
     def __init__(self):
         self.n = 0
@@ -62,9 +65,34 @@ class Exploding:
 
     def act(self, obs):
         self.n += 1
-        if self.n > 3:
-            raise RuntimeError("sensor fusion exploded")
+        if self.n > self.steps:
+            self.misbehave()
         return (0.0, 1.0)
+
+
+class Exploding(_MisbehavesAfter):
+    """An opponent that raises after a few steps."""
+
+    def misbehave(self):
+        raise RuntimeError("sensor fusion exploded")
+
+
+class Sleepy(_MisbehavesAfter):
+    """An opponent whose steps after the first take 0.3 s."""
+
+    steps = 1
+
+    def misbehave(self):
+        time.sleep(0.3)
+
+
+class Hanging(_MisbehavesAfter):
+    """An opponent whose second step does not return within a test."""
+
+    steps = 1
+
+    def misbehave(self):
+        time.sleep(600)
 
 
 def test_faulty_opponent_does_not_kill_the_run():
@@ -118,3 +146,44 @@ def test_episode_export_gif_and_figure(tmp_path):
     fig_path = tmp_path / "fig.png"
     trajectory_figure(ep["track"], ep["ego"], ep["opponent"], fig_path, title="test")
     assert fig_path.stat().st_size > 1000
+
+
+class Unbuildable:
+    """An opponent whose constructor raises."""
+
+    def __init__(self):
+        raise RuntimeError("licence check failed")
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, obs):
+        return (0.0, 1.0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_opponent_that_cannot_be_built_faults_only_its_own_scenarios(workers):
+    innocent = scenarios(3)
+    spec = f"{__name__}:Unbuildable"  # a spawned worker imports it by name, too
+    scs = innocent[:1] + scenarios(1, opponent=spec) + innocent[1:]
+    res = evaluate("pure_pursuit", scs, workers=workers, batch_size=4, progress=False)  # one chunk
+    alone = evaluate("pure_pursuit", innocent, workers=1, batch_size=4, progress=False)
+    assert [r["scenario_id"] for r in res.records] == ["t/0", "t/0", "t/1", "t/2"]
+    broken = res.records[1]
+    assert broken["outcome"] == "opponent_fault" and broken["steps"] == 1
+    assert broken["opponent_fault"].startswith(f"opponent agent {spec!r} could not be built")
+    assert "RuntimeError: licence check failed" in broken["opponent_fault"]
+    assert [res.records[i] for i in (0, 2, 3)] == alone.records
+
+
+def test_slow_opponent_step_ends_its_episode_as_a_timeout():
+    innocent = scenarios(2)
+    scs = innocent[:1] + scenarios(1, opponent=f"{__name__}:Sleepy") + innocent[1:]
+    res = evaluate("pure_pursuit", scs, batch_size=3, progress=False, opponent_step_timeout=0.1)
+    slow = res.records[1]
+    assert slow["outcome"] == "opponent_fault" and slow["steps"] == 2  # the first (warm-up) call is not timed
+    assert slow["opponent_fault"].startswith("timeout: opponent agent Sleepy took 0.3")
+    assert slow["opponent_fault"].endswith("s for one step; the limit is 0.1 s")
+    assert [res.records[i] for i in (0, 2)] == evaluate("pure_pursuit", innocent, batch_size=3, progress=False).records
+    with pytest.raises(Exception, match=r"opponent_step_timeout must be a positive number of seconds or None, got 0"):
+        evaluate("pure_pursuit", innocent, progress=False, opponent_step_timeout=0)

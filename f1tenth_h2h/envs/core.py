@@ -8,6 +8,7 @@ three env classes only translate this to their APIs, so they cannot disagree.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -28,6 +29,9 @@ RL_MIN_SPEED = 0.0
 """Lowest speed command [m/s] in the envs and evaluation when ``SimConfig.min_speed`` is
 None: no reversing, whose linear-tyre dynamics diverge (the raw simulator keeps the
 gym's −5). Set ``SimConfig(min_speed=-5.0)`` to allow it."""
+START_POSE_CACHE_SIZE = 4096
+"""Start poses kept per `HeadToHeadWorlds` (least recently used go first): a scenario set
+reuses its few thousand, while random scenarios would otherwise grow the cache forever."""
 
 
 def start_poses(track, scenario) -> np.ndarray:
@@ -124,7 +128,7 @@ class HeadToHeadWorlds:
         )
         self._frenet = np.zeros((n_worlds, N_CARS, 2))
         self._collision = np.zeros((n_worlds, N_CARS), dtype=np.int8)
-        self._start_cache: dict[Any, np.ndarray] = {}
+        self._start_cache: OrderedDict[Any, np.ndarray] = OrderedDict()
         # the largest footprint of either seat over all worlds (parameters may be randomised)
         self._car_dims = self.sim.params[..., [LENGTH, WIDTH]].max(axis=0)
 
@@ -158,11 +162,16 @@ class HeadToHeadWorlds:
 
     def _start_poses(self, scenario) -> np.ndarray:
         key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
-        if key not in self._start_cache:
-            poses = start_poses(self.track, scenario)
-            check_apart(poses, self._car_dims, scenario)
-            self._start_cache[key] = poses
-        return self._start_cache[key]
+        cache = self._start_cache
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        poses = start_poses(self.track, scenario)
+        check_apart(poses, self._car_dims, scenario)
+        cache[key] = poses
+        if len(cache) > START_POSE_CACHE_SIZE:
+            cache.popitem(last=False)
+        return poses
 
     def observations(self) -> dict[str, np.ndarray]:
         """Full observations of every car, arrays with leading shape ``(N, 2)``."""
