@@ -56,9 +56,14 @@ def _start_state(track):
 
 
 def _tracks_download(args: argparse.Namespace) -> int:
-    from f1tenth_h2h.track.lookup import download_tracks
+    from f1tenth_h2h.errors import DownloadError, TrackNotFoundError
+    from f1tenth_h2h.track.lookup import PAPER_TRACKS, download_tracks, locate_track, unavailable_message
 
-    path = download_tracks(dest=Path(args.dest) if args.dest else None, url=args.url, sha256=args.sha256)
+    try:
+        path = download_tracks(dest=Path(args.dest) if args.dest else None, url=args.url, sha256=args.sha256)
+    except DownloadError as err:
+        missing = [t for t in PAPER_TRACKS if locate_track(t) is None] or list(PAPER_TRACKS)
+        raise TrackNotFoundError(unavailable_message(missing, f"the download failed: {err}")) from err
     print(f"tracks in {path}")
     return 0
 

@@ -64,3 +64,12 @@ class EvaluationError(F1TenthH2HError):
 
 class ShardError(F1TenthH2HError):
     """A shard's worker raised or died; the message names the shard and its worlds."""
+
+
+class ScenarioParameterWarning(UserWarning):
+    """An agent cannot honour a scenario parameter (e.g. α_opp for an opponent without
+    ``speed_scale``): results broken down by that parameter are not what they say."""
+
+
+class WorkerError(F1TenthH2HError):
+    """A worker process died before it could report (it did not raise: it exited)."""

@@ -103,6 +103,26 @@ def accepted_kwargs(factory: Callable[..., Any], kwargs: dict[str, Any]) -> dict
     return {k: v for k, v in kwargs.items() if k in names}
 
 
+def declined_kwargs(spec: Any, names: list[str] | tuple[str, ...]) -> list[str]:
+    """Which of ``names`` the agent ``spec`` would not receive (its constructor does not declare them).
+
+    A ready instance declines nothing (it was built already). Used to warn when an
+    opponent cannot honour a scenario parameter such as ``speed_scale`` (α_opp).
+    """
+    if isinstance(spec, str):
+        factory = _resolve(spec)
+    elif isinstance(spec, type) or (callable(spec) and not hasattr(spec, "act")):
+        factory = spec
+    else:
+        return []
+    try:
+        inspect.signature(factory)
+    except (TypeError, ValueError):
+        return list(names)
+    accepted = accepted_kwargs(factory, {n: None for n in names})
+    return [n for n in names if n not in accepted]
+
+
 def make_agent(spec: Any, **context: Any) -> Any:
     """Build an agent from a name, ``"module:Class"``, a class/factory, or return an instance.
 

@@ -32,7 +32,9 @@ def start_poses(track, scenario) -> np.ndarray:
     arc length ``s0``; the opponent ``delta_s0`` further along on line ``r_opp``.
     Each car faces along its line.
     """
-    if scenario.track != track.name:
+    from f1tenth_h2h.track.lookup import names_track
+
+    if not names_track(scenario.track, track):
         raise ScenarioError(
             f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
             f"but this env runs on {track.name!r}"
@@ -73,6 +75,8 @@ class HeadToHeadWorlds:
         params: vehicle parameters (see `Simulator`).
         reward: reward coefficients.
         seed: seeds the simulator's noise.
+        duration: episode length in seconds for every scenario, instead of each
+            scenario's own ``duration`` (``None``).
     """
 
     def __init__(
@@ -84,7 +88,11 @@ class HeadToHeadWorlds:
         params=None,
         reward: RewardConfig | None = None,
         seed: int | None = None,
+        duration: float | None = None,
     ) -> None:
+        if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
+            raise ValueError(f"duration: expected a positive number of seconds or None, got {duration!r}")
+        self.duration = None if duration is None else float(duration)
         self.track = track
         self.n_worlds = n_worlds
         self.sim = Simulator.from_track(track, n_worlds, config=sim_config, params=params, seed=seed)
@@ -114,7 +122,8 @@ class HeadToHeadWorlds:
         st = self.stats
         for w, sc in zip(worlds, scenarios):
             self.scenarios[w] = sc
-            st.max_steps[w] = max(1, int(round(sc.duration / self.config.control_dt)))
+            seconds = self.duration if self.duration is not None else sc.duration
+            st.max_steps[w] = max(1, int(round(seconds / self.config.control_dt)))
             st.delta_s0[w] = sc.delta_s0
         st.progress[worlds] = 0.0
         st.speed_sum[worlds] = 0.0
@@ -171,6 +180,19 @@ class HeadToHeadWorlds:
         for w in np.flatnonzero(terminated | truncated):
             outcomes[w] = self.outcome(w, fault=faults[w] if faults else None)
         return self.observations(), rewards, terminated, truncated, outcomes
+
+    def step_infos(self, worlds: np.ndarray | None = None) -> list[dict[str, float]]:
+        """Per-step info of each world (all by default): progress of both cars, gap, time.
+
+        ``gap`` is metres the ego is ahead of the opponent along the centerline (negative
+        behind), the quantity the episode outcome is decided on.
+        """
+        st = self.stats
+        idx = np.arange(self.n_worlds) if worlds is None else np.asarray(worlds, dtype=np.intp)
+        gap = st.progress[idx, EGO] - st.delta_s0[idx] - st.progress[idx, OPPONENT]
+        t = st.steps[idx] * self.config.control_dt
+        return [{"progress": float(st.progress[w, EGO]), "opponent_progress": float(st.progress[w, OPPONENT]),
+                 "gap": float(g), "time": float(tw)} for w, g, tw in zip(idx, gap, t)]
 
     def outcome(self, w: int, fault: str | None = None) -> dict[str, Any]:
         """The outcome record of world ``w`` as it stands now."""

@@ -5,6 +5,7 @@ standard wrappers, ``raw_env()`` the unwrapped AEC env.
 """
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from pettingzoo.utils import parallel_to_aec, wrappers
@@ -25,3 +26,9 @@ def raw_env(**kwargs: Any):
 def env(**kwargs: Any):
     """The AEC env with PettingZoo's order-enforcing wrapper."""
     return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+
+
+# help(parallel_env) and IDEs show the env's real arguments, not **kwargs
+for _factory in (parallel_env, raw_env, env):
+    _factory.__signature__ = inspect.signature(H2HParallelEnv).replace(return_annotation=_factory.__annotations__.get("return", inspect.Signature.empty))
+parallel_env.__doc__ = f"{parallel_env.__doc__}\n\n{H2HParallelEnv.__doc__}"

@@ -25,6 +25,33 @@ def action_space() -> spaces.Box:
     )
 
 
+class NormalizedActions:
+    """The opt-in normalised action space: ``[-1, 1]²`` → (steer × limit, speed in ``[0, v_max]``).
+
+    What an RL library's Gaussian policy expects: ``a[0] = ±1`` is full lock, ``a[1] = -1``
+    standstill and ``+1`` ``v_max``. Values outside ``[-1, 1]`` are clipped, NaN stays NaN
+    (and is refused by the simulator).
+
+    Args:
+        v_max: the speed of ``a[1] = 1``, m/s (default: the car's top speed).
+    """
+
+    def __init__(self, v_max: float | None = None) -> None:
+        v_max = SPEED_MAX if v_max is None else float(v_max)
+        if not 0 < v_max <= SPEED_MAX:
+            raise ValueError(f"v_max: expected a speed in (0, {SPEED_MAX}] m/s, got {v_max!r}")
+        self.v_max = v_max
+        self.space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        """Physical ``(..., 2)`` (steer rad, speed m/s) commands for normalised ``(..., 2)`` actions."""
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        out = np.empty_like(a)
+        out[..., 0] = a[..., 0] * STEER_LIMIT
+        out[..., 1] = (a[..., 1] + 1.0) * 0.5 * self.v_max
+        return out
+
+
 def observation_space(n_beams: int, range_max: float, track_length: float, view: str = "full") -> spaces.Space:
     """The space of one car's observation.
 

@@ -8,11 +8,16 @@ reported per world instead of crashing the run.
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
 
 from f1tenth_h2h.envs.observations import select
+from f1tenth_h2h.errors import ScenarioParameterWarning
+
+_WARNED: set[tuple[str, str]] = set()
+"""(agent, parameter) pairs already warned about in this process: each is said once."""
 
 
 def opponent_key(scenario) -> tuple:
@@ -32,20 +37,40 @@ class OpponentPool:
     Args:
         track: the env's track (passed to agent constructors that take ``track``).
         sim_config: the simulator's config (its LiDAR, for agents that take ``lidar``).
+        opponent: an agent spec (name, ``"module:Class"``, class or factory) driving the
+            opponent in every scenario instead of the one the scenario names; the
+            scenario's line, α_opp and speed cap still go to it.
+        opponent_kwargs: extra constructor arguments for the opponent (they win over
+            the scenario's).
     """
 
-    def __init__(self, track, sim_config) -> None:
+    def __init__(self, track, sim_config, opponent: Any = None, opponent_kwargs: dict | None = None) -> None:
+        from f1tenth_h2h.errors import AgentError
+
+        if opponent is not None and not isinstance(opponent, str) and not callable(opponent):
+            raise AgentError(f"opponent: expected an agent name, 'module:Class' string, class or factory, "
+                             f"got {type(opponent).__name__}")
+        if opponent_kwargs is not None and not isinstance(opponent_kwargs, dict):
+            raise AgentError(f"opponent_kwargs: expected a dict of constructor arguments, got "
+                             f"{type(opponent_kwargs).__name__}")
         self.track = track
         self.sim_config = sim_config
+        self.opponent = opponent
+        self.opponent_kwargs = dict(opponent_kwargs or {})
         self._shared: dict[tuple, Any] = {}
         self._own: dict[tuple, Any] = {}
         self._pending: dict[int, str] = {}
 
+    def spec_for(self, scenario) -> Any:
+        """The agent spec driving the opponent of ``scenario`` (the override, else the scenario's)."""
+        return self.opponent if self.opponent is not None else scenario.opponent
+
     def _build(self, scenario):
         from f1tenth_h2h.agents import SafeAgent, make_agent
 
-        agent = make_agent(
-            scenario.opponent,
+        spec = self.spec_for(scenario)
+        warn_unhonoured(spec, scenario, given=self.opponent_kwargs)
+        context = dict(
             track=self.track,
             lidar=self.sim_config.lidar,
             beam_stride=self.sim_config.beam_stride,
@@ -55,11 +80,12 @@ class OpponentPool:
             speed_cap=scenario.opponent_speed_cap,
             seed=scenario.seed,
         )
+        agent = make_agent(spec, **{**context, **self.opponent_kwargs})
         return SafeAgent(agent, role="opponent")
 
     def agent_for(self, scenario, world: int = 0):
         """The (cached, fault-wrapped) opponent agent of ``world`` running ``scenario``."""
-        key = opponent_key(scenario)
+        key = (spec_label(self.spec_for(scenario)), *opponent_key(scenario)[1:])
         if key in self._shared:
             return self._shared[key]
         if (key, world) not in self._own:
@@ -99,3 +125,43 @@ class OpponentPool:
             for w, e in zip(worlds, errs):
                 faults[w] = self._pending.pop(w, None) or e
         return actions, faults
+
+
+def spec_label(spec: Any) -> str:
+    """An agent spec as text: the name itself, or `module:qualname` of a class or factory."""
+    if isinstance(spec, str):
+        return spec
+    return f"{getattr(spec, '__module__', '')}:{getattr(spec, '__qualname__', type(spec).__name__)}"
+
+
+def warn_unhonoured(spec: Any, scenario, given: dict | None = None) -> list[str]:
+    """Warn (once per agent and parameter) when the opponent ``spec`` cannot honour the
+    scenario's α_opp or speed cap, because its constructor does not declare ``speed_scale``
+    / ``speed_cap``; returns the parameters it cannot honour.
+
+    Per-α results of such an opponent are all the same opponent, whatever they say.
+    """
+    from f1tenth_h2h.agents.registry import declined_kwargs
+
+    wanted = []
+    if abs(float(scenario.alpha_opp) - 1.0) > 1e-12:
+        wanted.append("speed_scale")
+    if scenario.opponent_speed_cap is not None:
+        wanted.append("speed_cap")
+    wanted = [w for w in wanted if w not in (given or {})]
+    if not wanted:
+        return []
+    declined = declined_kwargs(spec, wanted)
+    label = spec_label(spec)
+    for name in declined:
+        if (label, name) in _WARNED:
+            continue
+        _WARNED.add((label, name))
+        what = f"alpha_opp={scenario.alpha_opp}" if name == "speed_scale" else f"opponent_speed_cap={scenario.opponent_speed_cap}"
+        warnings.warn(
+            f"opponent {label!r} does not declare a {name!r} constructor argument, so it ignores the "
+            f"scenarios' {what} (and every other value of it): results broken down by that field compare "
+            f"the same opponent. Add `{name}` to its __init__ to honour it.",
+            ScenarioParameterWarning, stacklevel=4,
+        )
+    return declined

@@ -4,22 +4,40 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
 from f1tenth_h2h.envs.observations import (
     VIEWS,
+    NormalizedActions,
     action_space,
     flat_observation,
     observation_space,
     select,
 )
 from f1tenth_h2h.envs.rewards import RewardConfig
-from f1tenth_h2h.envs.scenario_source import ScenarioSource
+from f1tenth_h2h.envs.scenario_source import ScenarioSource, resolve_track_and_scenarios
+from f1tenth_h2h.sim import dynamics
 from f1tenth_h2h.sim.simulator import SimConfig
 
 AGENTS = ("ego", "opponent")
+
+
+def env_sim_config(sim_config: SimConfig | None, beam_stride: int | None, default_stride: int = 1) -> SimConfig:
+    """The simulator config of an env: ``sim_config`` (or the default) with ``beam_stride`` applied when given."""
+    import dataclasses
+
+    cfg = sim_config or SimConfig(beam_stride=default_stride)
+    if beam_stride is not None and beam_stride != cfg.beam_stride:
+        cfg = dataclasses.replace(cfg, beam_stride=beam_stride)
+    return cfg
+
+
+def final_info(outcome: dict) -> dict:
+    """The last ``info`` of an episode: its outcome plus ``is_success`` (an overtake), as SB3 reads it."""
+    return {**outcome, "is_success": outcome.get("outcome") == "overtake"}
 
 
 class H2HParallelEnv(ParallelEnv):
@@ -64,13 +82,20 @@ class H2HParallelEnv(ParallelEnv):
     ## Arguments
     | name | type | default | meaning |
     |---|---|---|---|
-    | track | str or Track | ``"procedural:0"`` | track name, path or object |
-    | scenarios | ScenarioSet, list or None | None | scenarios to cycle through |
+    | track | str or Track | None | track name, path or object; None: the scenarios' one track, else ``"procedural:0"`` |
+    | scenarios | ScenarioSet, set name, path, list or None | None | scenarios to cycle through (None: random ones) |
     | view | str | ``"full"`` | ``"full"`` or ``"end2race"`` |
-    | beam_stride | int | 1 | compute every k-th of the 1440 beams (8 → 180) |
-    | sim_config | SimConfig | None | rates, tyre model, LiDAR options (overrides beam_stride) |
+    | beam_stride | int | None | compute every k-th of the 1440 beams (8 → 180); applied to ``sim_config`` too |
+    | sim_config | SimConfig | None | rates, tyre model, LiDAR options |
     | reward | RewardConfig | None | reward coefficients |
     | render_mode | str | None | ``"rgb_array"`` or ``"human"`` |
+    | duration | float | None | episode seconds for every scenario (None: each scenario's own) |
+    | normalize_actions | bool | False | actions in ``[-1, 1]²``: steer × 0.4189 rad, speed ``(a+1)/2 · v_max`` |
+    | v_max | float | None | speed of a normalised ``+1`` (default 17.9 m/s) |
+
+    ``infos`` of every step hold ``progress``, ``opponent_progress``, ``gap`` (m, ego ahead)
+    and ``time``; the final ones the outcome and ``is_success`` (an overtake).
+    `state_space` is the space of `state`.
 
     ## Version History
     * v0: initial release.
@@ -80,25 +105,26 @@ class H2HParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        track: Any = "procedural:0",
+        track: Any = None,
         scenarios: Any = None,
         *,
         view: str = "full",
-        beam_stride: int = 1,
+        beam_stride: int | None = None,
         sim_config: SimConfig | None = None,
         reward: RewardConfig | None = None,
         params=None,
         render_mode: str | None = None,
+        duration: float | None = None,
+        normalize_actions: bool = False,
+        v_max: float | None = None,
     ) -> None:
-        from f1tenth_h2h.track.lookup import load_track
-
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.track = load_track(track) if isinstance(track, str) else track
-        cfg = sim_config or SimConfig(beam_stride=beam_stride)
-        self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward)
+        self.track, scenarios = resolve_track_and_scenarios(track, scenarios)
+        cfg = env_sim_config(sim_config, beam_stride)
+        self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward, duration=duration)
         self.view = view
         self.render_mode = render_mode
         self.source = ScenarioSource(self.track, scenarios)
@@ -106,7 +132,10 @@ class H2HParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         space = observation_space(cfg.n_beams, cfg.lidar.range_max, self.track.length, view)
         self.observation_spaces = {a: space for a in AGENTS}
-        self.action_spaces = {a: action_space() for a in AGENTS}
+        self.action_map = NormalizedActions(v_max) if normalize_actions else None
+        act_space = self.action_map.space if self.action_map else action_space()
+        self.action_spaces = {a: act_space for a in AGENTS}
+        self.state_space = spaces.Box(-np.inf, np.inf, (len(AGENTS) * dynamics.STATE_DIM,), dtype=np.float32)
         self._np_random, _ = seeding.np_random(None)
         self._renderer = None
         self._actions = np.zeros((1, 2, 2))
@@ -119,8 +148,9 @@ class H2HParallelEnv(ParallelEnv):
         return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
+        if seed is not None:  # same seed, same episode: the scenario cycle restarts too
             self._np_random, _ = seeding.np_random(seed)
+            self.source.restart()
         scenario = (options or {}).get("scenario") or self.source.next(self._np_random)
         self.scenario = scenario
         noise_seed = int(self._np_random.integers(2**31)) if seed is not None else None
@@ -128,17 +158,21 @@ class H2HParallelEnv(ParallelEnv):
         self.agents = list(AGENTS)
         if self._renderer is not None:
             self._renderer.reset()
-        info = {"scenario": scenario.to_dict() if hasattr(scenario, "to_dict") else scenario}
+        info = {"scenario": scenario.to_dict() if hasattr(scenario, "to_dict") else scenario,
+                **self.worlds.step_infos()[0]}
         return self._observe(obs), {a: dict(info) for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
         for a in AGENTS:
             if a not in actions:
                 raise KeyError(f"missing action for agent {a!r}; expected actions for {list(AGENTS)}")
+        if self.action_map is not None:
+            actions = {a: self.action_map(actions[a]) for a in AGENTS}
         return self.advance(actions)
 
     def advance(self, actions: dict[str, np.ndarray], opponent_fault: str | None = None):
-        """`step`, optionally ending the episode because the opponent failed."""
+        """`step` with physical (steer rad, speed m/s) actions, optionally ending the episode
+        because the opponent failed."""
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         for i, a in enumerate(AGENTS):
@@ -149,10 +183,12 @@ class H2HParallelEnv(ParallelEnv):
         rewards = {a: float(rew[0, i]) for i, a in enumerate(AGENTS)}
         terminations = {a: bool(term[0]) for a in AGENTS}
         truncations = {a: bool(trunc[0]) for a in AGENTS}
-        infos = {a: {} for a in AGENTS}
         if outcomes[0] is not None:
-            infos = {a: dict(outcomes[0]) for a in AGENTS}
+            infos = {a: final_info(outcomes[0]) for a in AGENTS}
             self.agents = []
+        else:
+            step_info = self.worlds.step_infos()[0]
+            infos = {a: dict(step_info) for a in AGENTS}
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
@@ -165,7 +201,7 @@ class H2HParallelEnv(ParallelEnv):
         return out
 
     def state(self) -> np.ndarray:
-        """Global state: both cars' ``[x, y, δ, v, ψ, r, β]``, flattened."""
+        """Global state: both cars' ``[x, y, δ, v, ψ, r, β]``, flattened (in `state_space`)."""
         return self.worlds.sim.state[0].astype(np.float32).ravel()
 
     def render(self):

@@ -1,14 +1,59 @@
-"""Where an env's next scenario comes from: a fixed list (cycled) or random draws."""
+"""Where an env's next scenario comes from: a fixed list (cycled) or random draws.
+
+Also where an env's ``track`` and ``scenarios`` arguments are made sense of together
+(`resolve_track_and_scenarios`), so the ParallelEnv, the gymnasium env and the VecEnv
+accept the same things: a scenario-set name or file, a list, one scenario, or nothing.
+"""
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
 
 from f1tenth_h2h.errors import ScenarioError
 
-DEFAULT_LINES = ("left", "center", "right")
-DEFAULT_ALPHAS = (0.4, 0.6, 0.8)
+DEFAULT_TRACK = "procedural:0"
+"""The track of an env given neither ``track`` nor ``scenarios``."""
+
+
+def load_scenarios(scenarios: Any) -> Any:
+    """``scenarios`` as a `ScenarioSet` or list: a set name (``"austin_grid_v1"``) or JSON path is loaded."""
+    if isinstance(scenarios, (str, os.PathLike)):
+        from f1tenth_h2h.scenarios import load_scenario_set
+
+        return load_scenario_set(scenarios)
+    if hasattr(scenarios, "s0"):  # one Scenario
+        return [scenarios]
+    return scenarios
+
+
+def resolve_track_and_scenarios(track: Any, scenarios: Any) -> tuple[Any, Any]:
+    """The env's `Track` and its scenarios (loaded), from the constructor's arguments.
+
+    ``track=None`` means the track of the scenarios when they are all on one track (the
+    set's file then says which), else ``"procedural:0"`` when there are none.
+
+    Raises:
+        ScenarioError: ``track=None`` with scenarios on several tracks.
+    """
+    from f1tenth_h2h.track.lookup import load_track
+
+    scenarios = load_scenarios(scenarios) if scenarios is not None else None
+    if track is None:
+        if scenarios is None:
+            track = DEFAULT_TRACK
+        else:
+            tracks = list(dict.fromkeys(sc.track for sc in scenarios))
+            if len(tracks) != 1:
+                raise ScenarioError(
+                    f"track: not given, and the scenarios are on {len(tracks)} tracks "
+                    f"({', '.join(map(repr, tracks[:6]))}); pass track=... and the scenarios of that track"
+                )
+            track = tracks[0]
+    if isinstance(track, (str, os.PathLike)):
+        track = load_track(track)
+    return track, scenarios
 
 
 class ScenarioSource:
@@ -16,26 +61,33 @@ class ScenarioSource:
 
     Args:
         track: the env's track (scenarios for other tracks are rejected up front).
-        scenarios: a `ScenarioSet`, a list of scenarios, one scenario, or ``None`` for
-            paper-style random scenarios (uniform ``s0``, Δs0 = 3 m, a random line and
-            α ∈ {0.4, 0.6, 0.8}, 8 s) drawn from the reset's RNG.
+        scenarios: a `ScenarioSet`, a set name or JSON path, a list of scenarios, one
+            scenario, or ``None`` for random scenarios drawn from the reset's RNG by the
+            package's one sampler (`f1tenth_h2h.scenarios.ScenarioSampler` with its
+            defaults: a start uniform over the lap, Δs0 = 3 m, a random line, α_opp ∈
+            {0.4, 0.6, 0.8}, 8 s).
         shuffle: draw from the list at random instead of cycling it in order.
     """
 
     def __init__(self, track, scenarios: Any = None, *, shuffle: bool = False) -> None:
+        from f1tenth_h2h.scenarios.sampler import ScenarioSampler
+        from f1tenth_h2h.track.lookup import names_track
+
         self.track = track
         self.shuffle = shuffle
+        self.sampler = ScenarioSampler([track.name], track_lengths={track.name: track.length},
+                                       id_prefix=f"{track.name}/random")
         if scenarios is None:
             self.scenarios = None
         else:
+            scenarios = load_scenarios(scenarios)
             if hasattr(scenarios, "check_track_lengths"):  # a ScenarioSet: laid out on this lap?
-                scenarios.check_track_lengths({track.name: track.length})
-            if hasattr(scenarios, "s0"):
-                scenarios = [scenarios]
+                scenarios.check_track_lengths(
+                    {k: track.length for k in scenarios.track_lengths if names_track(k, track)})
             self.scenarios = list(scenarios)
             if not self.scenarios:
                 raise ScenarioError("the scenario list is empty")
-            wrong = [s for s in self.scenarios if s.track != track.name]
+            wrong = [s for s in self.scenarios if not names_track(s.track, track)]
             if wrong:
                 raise ScenarioError(
                     f"{len(wrong)} scenario(s) are for track {wrong[0].track!r}, but the env runs on "
@@ -65,16 +117,5 @@ class ScenarioSource:
         return [self.next(rng) for _ in range(n)]
 
     def sample(self, rng: np.random.Generator):
-        """One paper-style scenario at a uniformly random start."""
-        from f1tenth_h2h.scenarios import Scenario
-
-        return Scenario(
-            track=self.track.name,
-            s0=float(rng.uniform(0.0, self.track.length)),
-            delta_s0=3.0,
-            r_opp=str(DEFAULT_LINES[int(rng.integers(3))]),
-            alpha_opp=float(DEFAULT_ALPHAS[int(rng.integers(3))]),
-            duration=8.0,
-            seed=int(rng.integers(2**31)),
-        )
-
+        """One random scenario on this track, drawn with ``rng``."""
+        return self.sampler.draw_with(rng)

@@ -6,8 +6,10 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from f1tenth_h2h.envs.observations import NormalizedActions
 from f1tenth_h2h.envs.opponents import OpponentPool
-from f1tenth_h2h.envs.parallel import H2HParallelEnv
+from f1tenth_h2h.envs.parallel import H2HParallelEnv, env_sim_config
+from f1tenth_h2h.sim.simulator import SimConfig
 
 
 class H2HEnv(gymnasium.Env):
@@ -15,7 +17,7 @@ class H2HEnv(gymnasium.Env):
 
     ## Description
     The ego races the opponent the scenario names (by default Pure Pursuit on the
-    scenario's reference line at speed scale ``α_opp``). Everything else — actions,
+    scenario's reference line at speed scale ``α_opp``), or the ``opponent=`` given. Everything else — actions,
     observations, reward, starting state, episode end — is as in `H2HParallelEnv`,
     seen by the ego.
 
@@ -27,7 +29,16 @@ class H2HEnv(gymnasium.Env):
 
     ## Arguments
     All arguments of `H2HParallelEnv`; the observation ``view`` defaults to
-    ``"end2race"`` with ``beam_stride=8`` (180 beams + own speed) here.
+    ``"end2race"`` with ``beam_stride=8`` (180 beams + own speed) here, and:
+
+    | name | type | default | meaning |
+    |---|---|---|---|
+    | opponent | str, class or factory | None | drives the opponent in every scenario instead of the scenario's (``"follow_the_gap"``, ``"pkg.mod:Class"``) |
+    | opponent_kwargs | dict | None | extra constructor arguments of the opponent |
+
+    ``normalize_actions=True`` normalises the ego's action only (the opponent is an agent
+    of this env). ``gym.make(..., max_episode_steps=N)`` adds gymnasium's `TimeLimit`;
+    ``duration=`` (seconds) ends episodes with the outcome in the final ``info``.
 
     ## Version History
     * v0: initial release.
@@ -35,15 +46,24 @@ class H2HEnv(gymnasium.Env):
 
     metadata = H2HParallelEnv.metadata
 
-    def __init__(self, track: Any = "procedural:0", scenarios: Any = None, *, view: str = "end2race",
-                 beam_stride: int = 8, render_mode: str | None = None, **kwargs: Any) -> None:
-        self.parallel = H2HParallelEnv(track, scenarios, view=view, beam_stride=beam_stride,
+    def __init__(self, track: Any = None, scenarios: Any = None, *, view: str = "end2race",
+                 beam_stride: int | None = None, sim_config: SimConfig | None = None,
+                 render_mode: str | None = None, opponent: Any = None, opponent_kwargs: dict | None = None,
+                 normalize_actions: bool = False, v_max: float | None = None, **kwargs: Any) -> None:
+        cfg = env_sim_config(sim_config, beam_stride, default_stride=8)
+        self.parallel = H2HParallelEnv(track, scenarios, view=view, sim_config=cfg,
                                        render_mode=render_mode, **kwargs)
         self.observation_space = self.parallel.observation_space("ego")
-        self.action_space = self.parallel.action_space("ego")
+        self.action_map = NormalizedActions(v_max) if normalize_actions else None
+        self.action_space = self.action_map.space if self.action_map else self.parallel.action_space("ego")
         self.render_mode = render_mode
-        self.opponents = OpponentPool(self.parallel.track, self.parallel.worlds.config)
+        self.opponents = OpponentPool(self.parallel.track, self.parallel.worlds.config, opponent, opponent_kwargs)
         self._opp_obs: dict[str, np.ndarray] | None = None
+
+    @property
+    def track(self):
+        """The env's `Track`."""
+        return self.parallel.track
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -60,7 +80,8 @@ class H2HEnv(gymnasium.Env):
     def step(self, action):
         scenario = self.parallel.scenario
         opp_action, faults = self.opponents.act([scenario], self._opp_obs)  # (0, 0) if it failed
-        actions = {"ego": np.asarray(action, dtype=np.float64), "opponent": opp_action[0]}
+        action = self.action_map(action) if self.action_map is not None else np.asarray(action, dtype=np.float64)
+        actions = {"ego": action, "opponent": opp_action[0]}
         obs, rew, term, trunc, infos = self.parallel.advance(actions, opponent_fault=faults[0])
         self._opp_obs = self._opponent_observation()
         return obs["ego"], rew["ego"], term["ego"], trunc["ego"], infos["ego"]

@@ -13,10 +13,11 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
-from f1tenth_h2h.envs.observations import VIEWS, action_space, flat_observation, observation_space
+from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, flat_observation, observation_space
 from f1tenth_h2h.envs.opponents import OpponentPool
+from f1tenth_h2h.envs.parallel import env_sim_config, final_info
 from f1tenth_h2h.envs.rewards import RewardConfig
-from f1tenth_h2h.envs.scenario_source import ScenarioSource
+from f1tenth_h2h.envs.scenario_source import ScenarioSource, resolve_track_and_scenarios
 from f1tenth_h2h.sim.simulator import SimConfig
 
 
@@ -24,49 +25,61 @@ class H2HVecEnv(VecEnv):
     """``n_envs`` head-to-head worlds as one SB3 VecEnv (ego actions in, ego views out).
 
     Args:
-        track: track name, path or `Track`.
+        track: track name, path or `Track`; ``None``: the scenarios' one track, else
+            ``"procedural:0"``.
         n_envs: number of worlds.
-        scenarios: a `ScenarioSet` / list, cycled in order across resets of all worlds
-            (``shuffle=True`` draws at random); ``None`` samples paper-style scenarios.
+        scenarios: a `ScenarioSet`, set name (``"austin_grid_v1"``), JSON path or list,
+            cycled in order across resets of all worlds (``shuffle=True`` draws at
+            random); ``None`` draws random scenarios (`ScenarioSource`).
         view: ``"end2race"`` (Box of 180 beams + speed with ``beam_stride=8``) or ``"full"``.
-        beam_stride, sim_config, reward, params: as in `H2HParallelEnv`.
+        beam_stride, sim_config, reward, params, duration, normalize_actions, v_max: as in
+            `H2HParallelEnv` (``beam_stride`` defaults to 8 here).
+        opponent, opponent_kwargs: as in `H2HEnv`: an agent driving every opponent
+            instead of the scenario's.
         seed: seeds scenario sampling and the scan noise.
 
     Episodes auto-reset: the final observation goes to ``infos[i]["terminal_observation"]``,
-    the outcome to ``infos[i]["outcome"]`` etc., and ``TimeLimit.truncated`` is set on
-    time-outs.
+    the outcome to ``infos[i]["outcome"]`` etc. with ``is_success`` (an overtake), and
+    ``TimeLimit.truncated`` is set on time-outs. Other steps' infos hold ``progress``,
+    ``opponent_progress``, ``gap`` and ``time``. ``set_options({"scenario": sc})`` (one
+    dict, or one per world) makes the next `reset` start those scenarios.
     """
 
     def __init__(
         self,
-        track: Any = "procedural:0",
+        track: Any = None,
         n_envs: int = 16,
         scenarios: Any = None,
         *,
         view: str = "end2race",
-        beam_stride: int = 8,
+        beam_stride: int | None = None,
         shuffle: bool = False,
         sim_config: SimConfig | None = None,
         reward: RewardConfig | None = None,
         params=None,
         seed: int | None = None,
+        duration: float | None = None,
+        opponent: Any = None,
+        opponent_kwargs: dict | None = None,
+        normalize_actions: bool = False,
+        v_max: float | None = None,
     ) -> None:
-        from f1tenth_h2h.track.lookup import load_track
-
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
-        self.track = load_track(track) if isinstance(track, str) else track
-        cfg = sim_config or SimConfig(beam_stride=beam_stride)
-        self.worlds = HeadToHeadWorlds(self.track, n_envs, sim_config=cfg, params=params, reward=reward)
+        self.track, scenarios = resolve_track_and_scenarios(track, scenarios)
+        cfg = env_sim_config(sim_config, beam_stride, default_stride=8)
+        self.worlds = HeadToHeadWorlds(self.track, n_envs, sim_config=cfg, params=params, reward=reward,
+                                       duration=duration)
         self.view = view
         self.render_mode = None
         self.source = ScenarioSource(self.track, scenarios, shuffle=shuffle)
-        self.opponents = OpponentPool(self.track, cfg)
+        self.opponents = OpponentPool(self.track, cfg, opponent, opponent_kwargs)
+        self.action_map = NormalizedActions(v_max) if normalize_actions else None
         self._np_random, _ = seeding.np_random(seed)
         self._actions = np.zeros((n_envs, 2, 2))
         self._obs: dict[str, np.ndarray] | None = None
         space = observation_space(cfg.n_beams, cfg.lidar.range_max, self.track.length, view)
-        super().__init__(n_envs, space, action_space())
+        super().__init__(n_envs, space, self.action_map.space if self.action_map else action_space())
 
     # ------------------------------------------------------------------ API
     def reset(self):
@@ -74,7 +87,7 @@ class H2HVecEnv(VecEnv):
         if seed is not None:  # a seeded reset replays the same scenarios, however used the env is
             self._np_random, _ = seeding.np_random(seed)
             self.source.restart()
-        self._reset_worlds(np.arange(self.num_envs))
+        self._reset_worlds(np.arange(self.num_envs), self._option_scenarios())
         self._reset_seeds()
         self._reset_options()
         return self._ego_view()
@@ -83,7 +96,7 @@ class H2HVecEnv(VecEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2) = (steer, speed) per env, got {actions.shape}")
-        self._actions[:, 0] = actions
+        self._actions[:, 0] = self.action_map(actions) if self.action_map is not None else actions
 
     def step_wait(self):
         w = self.worlds
@@ -93,10 +106,10 @@ class H2HVecEnv(VecEnv):
         self._obs = obs
         dones = term | trunc
         ego_obs = self._ego_view()
-        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        infos: list[dict] = w.step_infos()
         done_idx = np.flatnonzero(dones)
         for i in done_idx:
-            infos[i] = dict(outcomes[i])
+            infos[i] = final_info(outcomes[i])
             infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
             infos[i]["terminal_observation"] = _index(ego_obs, i)
         if len(done_idx):
@@ -104,8 +117,22 @@ class H2HVecEnv(VecEnv):
             ego_obs = self._ego_view()
         return ego_obs, rew[:, 0].astype(np.float32), dones, infos
 
-    def _reset_worlds(self, idx: np.ndarray) -> None:
-        scenarios = self.source.take(len(idx), self._np_random)
+    def _option_scenarios(self) -> dict[int, Any]:
+        """World -> scenario asked for by `set_options` for the next reset (other keys are refused)."""
+        chosen = {}
+        for i, opts in enumerate(self._options):
+            unknown = sorted(set(opts or {}) - {"scenario"})
+            if unknown:
+                raise ValueError(f"set_options: H2HVecEnv understands only {{'scenario': Scenario}}, got keys "
+                                 f"{unknown} for env {i}")
+            if (opts or {}).get("scenario") is not None:
+                chosen[i] = opts["scenario"]
+        return chosen
+
+    def _reset_worlds(self, idx: np.ndarray, chosen: dict[int, Any] | None = None) -> None:
+        chosen = chosen or {}
+        drawn = iter(self.source.take(sum(int(i) not in chosen for i in idx), self._np_random))
+        scenarios = [chosen[int(i)] if int(i) in chosen else next(drawn) for i in idx]
         for i, sc in zip(idx, scenarios):
             self.opponents.reset(sc, world=int(i), seed=sc.seed)
         noise_seed = int(self._np_random.integers(2**31))

@@ -58,16 +58,18 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
-              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None) -> list[dict]:
+              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None,
+              opponent: Any = None, opponent_kwargs: dict | None = None) -> list[dict]:
     """Run scenarios of one track together in a batched simulator; one record each.
 
     ``on_step(obs, actions, active)``, if given, sees every control step before it is
     simulated: the ``(K, 2, ...)`` observations, the ``(K, 2, 2)`` actions about to be
     applied and the ``(K,)`` mask of worlds whose episode is still running (arrays are
     reused between steps: copy what you keep). Demonstration recording uses it.
+    ``opponent`` / ``opponent_kwargs`` replace the scenarios' opponent (`OpponentPool`).
     """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
-    from f1tenth_h2h.envs.opponents import OpponentPool
+    from f1tenth_h2h.envs.opponents import OpponentPool, spec_label
     from f1tenth_h2h.sim.simulator import SimConfig
     from f1tenth_h2h.track.lookup import load_track
 
@@ -75,7 +77,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     track = load_track(scenarios[0].track)
     k = len(scenarios)
     worlds = HeadToHeadWorlds(track, k, sim_config=cfg)
-    opponents = OpponentPool(track, cfg)
+    opponents = OpponentPool(track, cfg, opponent, opponent_kwargs)
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
@@ -96,6 +98,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
+            if opponent is not None:  # the record names the opponent that drove
+                records[i]["opponent"] = spec_label(opponent)
             done[i] = True
     return records
 
@@ -115,6 +119,8 @@ def evaluate(
     progress: bool = True,
     sim_config=None,
     ego_kwargs: dict | None = None,
+    opponent: Any = None,
+    opponent_kwargs: dict | None = None,
 ) -> EvaluationResult:
     """Evaluate an ego agent head-to-head over scenarios.
 
@@ -132,6 +138,12 @@ def evaluate(
         progress: show a progress bar.
         sim_config: simulator options (default: 40 Hz, full 1440-beam scans).
         ego_kwargs: extra constructor arguments for the ego agent.
+        opponent: an agent spec (name, ``"package.module:Class"``, class or factory) that
+            drives the opponent of every scenario instead of the one each names; the
+            scenario's line, α_opp and speed cap still go to it. An opponent that does
+            not declare ``speed_scale`` (``speed_cap``) cannot honour α_opp (the cap):
+            that is warned about once (`ScenarioParameterWarning`).
+        opponent_kwargs: extra constructor arguments for the opponent.
 
     Returns:
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
@@ -149,6 +161,7 @@ def evaluate(
     scenarios = list(scenarios)
     if not scenarios:
         raise ValueError("no scenarios to evaluate")
+    _check_opponents(scenarios, opponent, opponent_kwargs)
     runner = make_backend(backend, workers)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
@@ -160,7 +173,8 @@ def evaluate(
     errors: list[tuple[list[str], str]] = []
     first_error: BaseException | None = None
     bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
-    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs) for idx in chunks]
+    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, opponent, opponent_kwargs)
+            for idx in chunks]
     for out in runner.map(run_chunk, args):
         idx = chunks[out.index]
         if out.error is None:
@@ -189,3 +203,18 @@ def evaluate(
 def _scenario_id(scenario, index: int) -> str:
     """The scenario's id, or its position in the list when it has none."""
     return scenario.scenario_id or f"#{index}"
+
+
+def _check_opponents(scenarios: Sequence, opponent: Any, opponent_kwargs: dict | None) -> None:
+    """Resolve every opponent spec and warn here, in the calling process, about scenario
+    parameters an opponent cannot honour (warnings in worker processes go unseen)."""
+    from f1tenth_h2h.envs.opponents import OpponentPool, warn_unhonoured
+
+    pool = OpponentPool(None, None, opponent, opponent_kwargs)  # checks the arguments' types
+    seen = set()
+    for sc in scenarios:
+        spec = pool.spec_for(sc)
+        key = (spec if isinstance(spec, str) else id(spec), sc.alpha_opp != 1.0, sc.opponent_speed_cap is not None)
+        if key not in seen:
+            seen.add(key)
+            warn_unhonoured(spec, sc, given=opponent_kwargs)

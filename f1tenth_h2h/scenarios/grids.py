@@ -133,8 +133,9 @@ PROCEDURAL_STARTS = 4
 
 
 def set_name(track_name: str, kind: str, version: int = 1) -> str:
-    """File-safe set name, e.g. ``("MoscowRaceway", "ftg") -> "moscowraceway_ftg_v1"``."""
-    slug = "".join(c if c.isalnum() else "_" for c in track_name.lower()).strip("_")
+    """File-safe set name, e.g. ``("MoscowRaceway", "ftg") -> "moscowraceway_ftg_v1"`` (``"/maps/Spa"`` -> ``"spa_..."``)."""
+    base = track_name.replace("\\", "/").rstrip("/").rsplit("/", 1)[-1]  # a track-folder path: its folder name
+    slug = "".join(c if c.isalnum() else "_" for c in base.lower()).strip("_")
     return f"{slug}_{kind}_v{version}"
 
 

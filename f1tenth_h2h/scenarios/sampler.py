@@ -15,8 +15,13 @@ from f1tenth_h2h.errors import ScenarioError
 from f1tenth_h2h.scenarios.schema import FIELD_CHECKS, LINES, check_field, suggest
 from f1tenth_h2h.scenarios.scenario import Scenario
 
-DEFAULT_RANGES: dict[str, Any] = {"delta_s0": 3.0, "r_opp": list(LINES), "alpha_opp": (0.4, 0.8)}
-"""Used for fields the caller does not give: the paper's gap and lines, α spanning its grid."""
+PAPER_ALPHAS = [0.4, 0.6, 0.8]
+"""The paper's opponent speed scales α_opp (its 720-scenario grid)."""
+
+DEFAULT_RANGES: dict[str, Any] = {"delta_s0": 3.0, "r_opp": list(LINES), "alpha_opp": PAPER_ALPHAS, "duration": 8.0}
+"""Used for fields the caller does not give: the paper's gap, lines, α values and duration
+(SPEC §3), so a random scenario is a random cell of the paper grid at a random start. The
+envs draw their random scenarios with these too."""
 
 _STRING_FIELDS = {"r_opp", "ego_line", "opponent"}
 _NOT_SAMPLED = {"track", "scenario_id"}
@@ -109,9 +114,12 @@ class ScenarioSampler:
 
     def draw(self, k: int) -> Scenario:
         """Scenario number ``k`` of this sampler (pure: the same ``k`` gives the same scenario)."""
-        rng = np.random.default_rng([self.seed, k])
+        return self.draw_with(np.random.default_rng([self.seed, k]), f"{self.id_prefix}/{k:06d}")
+
+    def draw_with(self, rng: np.random.Generator, scenario_id: str = "") -> Scenario:
+        """One scenario from these ranges with the caller's ``rng`` (an env's reset RNG)."""
         track = self.track_names[int(rng.integers(len(self.track_names)))]
-        kw: dict[str, Any] = {"track": track, "scenario_id": f"{self.id_prefix}/{k:06d}"}
+        kw: dict[str, Any] = {"track": track, "scenario_id": scenario_id}
         for f in dataclasses.fields(Scenario):
             name = f.name
             if name in _NOT_SAMPLED:

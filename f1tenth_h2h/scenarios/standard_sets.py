@@ -30,9 +30,17 @@ def track_length(name: str) -> float:
 def make_standard_sets(
     track_names: Sequence[str], out_dir: str | os.PathLike = REPO_SETS_DIR, kinds: Sequence[str] = SET_KINDS, version: int = 1
 ) -> list[Path]:
-    """Write ``<track>_<kind>_v<version>.json`` for each track and kind; returns the paths."""
+    """Write ``<track>_<kind>_v<version>.json`` for each track and kind; returns the paths.
+
+    A track given by folder path is recorded by its absolute path, which any env or
+    `evaluate` accepts for the track loaded from that folder.
+    """
+    from f1tenth_h2h.track.lookup import is_track_path
+
     out = []
     for name in track_names:
+        if is_track_path(name):  # scenarios record the absolute folder, so they load from any working directory
+            name = str(Path(name).expanduser().resolve())
         length = track_length(name)
         for kind in kinds:
             s = standard_set(kind, name, length, version=version, created_with=CREATED_WITH)

@@ -34,7 +34,7 @@ import tarfile
 import tempfile
 import warnings
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
 from f1tenth_h2h.errors import DownloadError, TrackNotFoundError
 from f1tenth_h2h.track.files import load_track_dir
@@ -87,11 +87,30 @@ MARKER = ".f1tenth_h2h_archive.json"
 """Written into the cache folder after a verified download: where it came from."""
 
 
-def _how_to_provide() -> str:
+def unavailable_message(names: Sequence[str], reason: str, searched: Sequence[str] | None = None) -> str:
+    """One paragraph for tracks that are nowhere on disk: which, where we looked, the two ways to provide them.
+
+    Args:
+        names: the missing track names.
+        reason: why they could not be fetched either (``"the download failed: ..."``).
+        searched: the places looked in (default: ``$F1TENTH_H2H_TRACKS`` and the cache).
+    """
+    names = list(names)
+    if searched is None:
+        searched = [f"{label} {root}" for label, root in _search_roots(None)]
+    searched = list(searched)
+    if not os.environ.get(ENV_TRACKS):
+        searched.append(f"${ENV_TRACKS} (not set)")
+    which = (f"track {names[0]!r} is" if len(names) == 1 else f"tracks {', '.join(repr(n) for n in names)} are")
+    example = names[0] if names else "Austin"
+    url = os.environ.get(ENV_ARCHIVE_URL) or ARCHIVE_URL
     return (
-        f"Provide the files: set {ENV_TRACKS}=/path/to/folder-of-track-folders, pass "
-        f"directory=..., or run `f1tenth-h2h tracks download` (downloads "
-        f"f1tenth/f1tenth_racetracks@{ARCHIVE_COMMIT[:10]} into {tracks_cache_dir()})."
+        f"{which} not on disk (searched: {'; '.join(searched)}) and {reason}. Provide the files in one of "
+        f"two ways: (1) run `f1tenth-h2h tracks download` with a network connection (it fetches "
+        f"f1tenth/f1tenth_racetracks@{ARCHIVE_COMMIT[:10]} from {url} into {tracks_cache_dir()}; "
+        f"${ENV_ARCHIVE_URL} points it at a mirror or a local copy of that archive), or (2) set "
+        f"{ENV_TRACKS}=/path/to/folder-of-track-folders holding {example}/{example}_map.yaml "
+        f"(in Python you can also pass directory=...)."
     )
 
 
@@ -215,7 +234,7 @@ def load_track(
     if isinstance(name_or_path, str) and name_or_path.startswith(PREFIX):
         return _procedural_cached(_parse_seed(name_or_path))
     name = os.fspath(name_or_path)
-    if isinstance(name_or_path, os.PathLike) or "/" in name or os.sep in name or name.startswith("~"):
+    if is_track_path(name_or_path):
         path = Path(name).expanduser()
         if _is_track_dir(path):
             return _load_dir_cached(str(path.resolve()), path.name)
@@ -235,17 +254,13 @@ def load_track(
                 root = download_tracks()
             except DownloadError as err:
                 raise TrackNotFoundError(
-                    f"track {name!r} is not on disk (searched: {'; '.join(searched)}) and the "
-                    f"download failed: {err}\n{_how_to_provide()}"
+                    unavailable_message([name], f"the download failed: {err}", searched)
                 ) from err
             found = _subfolder(root, name)
             if found is not None:
                 return _load_dir_cached(str(found.resolve()), found.name)
             raise TrackNotFoundError(f"the downloaded archive in {root} has no track {name!r}")
-        raise TrackNotFoundError(
-            f"track {name!r} is not on disk (searched: {'; '.join(searched)}) and "
-            f"download=False.\n{_how_to_provide()}"
-        )
+        raise TrackNotFoundError(unavailable_message([name], "download=False", searched))
     names = list_tracks(directory=directory)
     close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
     if not close:
@@ -276,6 +291,73 @@ def list_tracks(directory: str | os.PathLike | None = None) -> list[str]:
 def locate_track(name: str, directory: str | os.PathLike | None = None) -> Path | None:
     """The folder ``load_track(name)`` would read without downloading, or ``None``."""
     return _locate(name, directory)[0]
+
+
+def require_tracks(names: Sequence[str], *, download: bool = True) -> dict[str, Path | None]:
+    """Check, before a long run starts, that every track it needs is on disk (downloading once if allowed).
+
+    Procedural names need nothing and map to ``None``; track-folder paths must exist.
+
+    Returns:
+        ``{name: track folder}`` for every name (``None`` for procedural tracks).
+
+    Raises:
+        TrackNotFoundError: one paragraph naming every missing track, where it looked and
+            the two ways to provide the files; or the unknown-name error of `load_track`.
+    """
+    found: dict[str, Path | None] = {}
+    missing: list[str] = []
+    searched: list[str] = []
+    for name in dict.fromkeys(names):
+        if name.startswith(PREFIX):
+            _parse_seed(name)
+            found[name] = None
+            continue
+        if is_track_path(name):
+            path = Path(name).expanduser()
+            if not _is_track_dir(path):
+                load_track(path)  # raises: names the path and what is wrong with it
+            found[name] = path
+            continue
+        if _norm(name) not in {_norm(k) for k in KNOWN_TRACKS} and locate_track(name) is None:
+            load_track(name, download=False)  # raises the unknown-name error with close matches
+        where, searched = _locate(name, None)
+        if where is None:
+            missing.append(name)
+        else:
+            found[name] = where
+    if missing:
+        if not download:
+            raise TrackNotFoundError(unavailable_message(missing, "download=False", searched))
+        try:
+            root = download_tracks()
+        except DownloadError as err:
+            raise TrackNotFoundError(unavailable_message(missing, f"the download failed: {err}", searched)) from err
+        for name in missing:
+            where = _subfolder(root, name)
+            if where is None:
+                raise TrackNotFoundError(f"the downloaded archive in {root} has no track {name!r}")
+            found[name] = where
+    return found
+
+
+def is_track_path(name: str | os.PathLike) -> bool:
+    """Whether ``name`` names a track by its folder path rather than by name."""
+    text = os.fspath(name)
+    return isinstance(name, os.PathLike) or "/" in text or os.sep in text or text.startswith("~")
+
+
+def names_track(name: str, track: Track) -> bool:
+    """Whether a scenario's ``track`` field (a name or a track-folder path) means ``track``.
+
+    A scenario set made from a folder path (``make_standard_sets(["/maps/Spa"])``) records
+    the path; an env loaded from that folder, by path or by name, runs the same track.
+    """
+    if name == track.name:
+        return True
+    if is_track_path(name) and track.source and track.source != "procedural":
+        return Path(name).expanduser().resolve() == Path(track.source).resolve()
+    return False
 
 
 # --- download ---------------------------------------------------------------------------
@@ -420,5 +502,5 @@ def download_tracks(
 __all__ = [
     "ARCHIVE_COMMIT", "ARCHIVE_SHA256", "ARCHIVE_URL", "KNOWN_TRACKS", "PAPER_TRACKS",
     "PAPER_TRACK_MANIFEST", "cache_dir", "clear_track_cache", "download_tracks",
-    "list_tracks", "load_track", "tracks_cache_dir",
+    "is_track_path", "list_tracks", "load_track", "names_track", "require_tracks", "tracks_cache_dir", "unavailable_message",
 ]

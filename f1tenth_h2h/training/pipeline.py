@@ -306,6 +306,20 @@ STAGE_FUNCTIONS: dict[str, Callable[..., dict[str, Any]]] = {
 }
 
 
+def required_tracks(preset: Preset, stages: Sequence[str] = STAGES) -> list[str]:
+    """The tracks ``stages`` of ``preset`` drive on, in first-use order (checked before any stage starts)."""
+    from f1tenth_h2h.scenarios import load_scenario_set
+
+    names: list[str] = []
+    if "demos" in stages:
+        names += load_scenario_set(preset.demo_set).tracks
+    if "ppo" in stages:
+        names += [preset.ppo.track] + ([preset.ppo_lstm.track] if preset.ppo_lstm is not None else [])
+    if "evaluate" in stages:
+        names += [*preset.eval_tracks, *preset.unseen_tracks]
+    return list(dict.fromkeys(names))
+
+
 def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[str] = STAGES,
                  workers: int = 2, device: str = "auto", backend: str | None = None,
                  progress: bool = True) -> dict[str, Any]:
@@ -321,6 +335,9 @@ def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[
     unknown = [s for s in stages if s not in STAGES]
     if unknown:
         raise TrainingError(f"unknown stage(s) {unknown}; stages are {', '.join(STAGES)}")
+    from f1tenth_h2h.track.lookup import require_tracks
+
+    require_tracks(required_tracks(preset, stages))  # fail here, in one paragraph, not inside a stage
     paths = RunPaths(Path(out_dir))
     paths.root.mkdir(parents=True, exist_ok=True)
     record = json.loads(paths.record.read_text()) if paths.record.is_file() else {}
