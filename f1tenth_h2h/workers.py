@@ -33,7 +33,27 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     )
 
 
-RAY_INSTALL_HINT = "pip install f1tenth_h2h[ray]"
+RAY_INSTALL_HINT = 'pip install -e ".[ray]" (in the f1tenth_h2h checkout)'
+
+MAIN_GUARD_HINT = (
+    "a worker process exited before it could report. Workers are spawned and re-import the script "
+    "that started them, so a script calling this with workers > 1 must keep that call under "
+    "`if __name__ == \"__main__\":` (see the README's evaluation example); else a worker may have "
+    "run out of memory."
+)
+
+
+def explain_broken_pool(err: BaseException) -> BaseException:
+    """``err`` itself, or a `WorkerError` with `MAIN_GUARD_HINT` when it is a `BrokenProcessPool`."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from f1tenth_h2h.errors import WorkerError
+
+    if isinstance(err, BrokenProcessPool):
+        hint = WorkerError(f"{MAIN_GUARD_HINT} ({type(err).__name__}: {err})")
+        hint.__cause__ = err
+        return hint
+    return err
 
 
 def import_ray():

@@ -60,7 +60,7 @@ def _need(module: str, what: str, extra: str) -> Any:
         return importlib.import_module(module)
     except ImportError as err:
         raise AgentError(f"{what} needs {module!r}, which is not installed; "
-                         f"pip install {extra} (or f1tenth_h2h[{'onnx' if 'onnx' in extra else 'train'}])") from err
+                         f"pip install {extra} (or pip install -e \".[{'onnx' if 'onnx' in extra else 'train'}]\" in the checkout)") from err
 
 
 class _SB3Runner:

@@ -6,7 +6,7 @@ so `evaluate` collects results and failures the same way whichever backend ran t
 The simulator is deterministic given the scenario seeds and each chunk builds its own
 worlds, so the records do not depend on the backend or on the number of workers.
 
-Ray is an optional extra (``pip install f1tenth_h2h[ray]``). `RayBackend` joins the
+Ray is an optional extra (``pip install -e ".[ray]"``). `RayBackend` joins the
 cluster at ``address`` (or ``$RAY_ADDRESS``), else reuses a Ray already initialised in
 this process, else starts a local one. Each task asks for one CPU and runs numba on one
 thread, as a process-pool worker on a one-core share does.
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
 from f1tenth_h2h.errors import EvaluationError  # noqa: F401 (re-exported: raised by evaluate)
-from f1tenth_h2h.workers import RAY_INSTALL_HINT, import_ray, init_ray, process_pool  # noqa: F401
+from f1tenth_h2h.workers import RAY_INSTALL_HINT, explain_broken_pool, import_ray, init_ray, process_pool  # noqa: F401
 
 BACKENDS = ("local", "process", "ray")
 
@@ -83,6 +83,7 @@ class ProcessBackend(Backend):
                     if err is None:
                         yield ChunkOutcome(futures[fut], fut.result())
                     else:  # the worker's traceback travels as the exception's cause
+                        err = explain_broken_pool(err)
                         text = "".join(traceback.format_exception(err))
                         yield ChunkOutcome(futures[fut], error=err, traceback=text)
             finally:

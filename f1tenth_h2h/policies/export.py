@@ -210,7 +210,7 @@ def onnx_bytes(net_or_ckpt: End2RaceNet | str | os.PathLike, *, verify: bool = T
         import onnxruntime as ort
     except ImportError as err:
         raise PolicyError(f"ONNX export needs onnx, onnxscript and onnxruntime ({err}); "
-                          "pip install f1tenth_h2h[onnx]") from err
+                          "pip install -e \".[onnx]\" in the f1tenth_h2h checkout") from err
     net = _as_net(net_or_ckpt)
     example = _example(net, 2, 1, seed=0)[:, 0]
     batch = torch.export.Dim("batch")

@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from f1tenth_h2h.workers import process_pool
+from f1tenth_h2h.workers import explain_broken_pool, process_pool
 from f1tenth_h2h.training.dataset import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -235,6 +235,9 @@ def collect_demonstrations(
                 futures = {pool.submit(collect_shard, *a): a for a in args}
                 for fut in as_completed(futures):
                     a = futures[fut]
+                    err = fut.exception()
+                    if err is not None:
+                        raise explain_broken_pool(err) from err
                     metas[a[1]] = fut.result()
                     save_index()
                     bar.update(len(a[2]))
