@@ -141,9 +141,13 @@ def test_track_folder_path_to_scenario_set_to_evaluation(tmp_path, track):
     from f1tenth_h2h.sim import SimConfig
     from f1tenth_h2h.track.files import write_track_dir
 
+    from f1tenth_h2h.cli import main as cli_main
+
     folder = write_track_dir(track, tmp_path / "maps" / "MyRing")
     [path] = make_standard_sets([folder], tmp_path / "sets", kinds=("grid",))
     assert path.name == "myring_grid_v1.json"
+    assert cli_main(["scenarios", str(folder), "--out", str(tmp_path / "cli_sets")]) == 0  # the same from the CLI
+    assert sorted(p.name for p in (tmp_path / "cli_sets").iterdir()) == ["myring_ftg_v1.json", "myring_grid_v1.json"]
     sset = load_scenario_set(path)
     assert sset.tracks == [str(folder.resolve())]
     env = H2HParallelEnv(scenarios=sset[:3], beam_stride=8)  # inferred: the folder
@@ -184,6 +188,13 @@ def test_normalised_actions_map_to_steer_limits_and_speed(track):
     np.testing.assert_allclose(venv._actions[:, 0], [[0.5 * STEER_LIMIT, 2.0], [-STEER_LIMIT, 4.0]])
     with pytest.raises(ValueError, match=re.escape("v_max: expected a speed in (0, 17.9] m/s, got 30.0")):
         H2HParallelEnv(track, normalize_actions=True, v_max=30.0)
+
+
+def test_pettingzoo_api_test_with_the_new_options(track):
+    from pettingzoo.test import parallel_api_test
+
+    env = H2HParallelEnv(track, [scenario()], beam_stride=8, normalize_actions=True, duration=0.5)
+    parallel_api_test(env, num_cycles=30)
 
 
 def test_step_infos_carry_progress_gap_and_final_is_success(track):

@@ -213,3 +213,11 @@ def test_built_wheel_and_sdist_install_and_run_the_quick_start(tmp_path):
         cli = subprocess.run([str(tmp_path / name / "bin" / "f1tenth-h2h"), "tracks", "list"], capture_output=True,
                              text=True, timeout=120)
         assert cli.returncode == 0 and "Austin" in cli.stdout
+
+
+def test_recipe_help_names_only_scripts_that_exist():
+    proc = subprocess.run([sys.executable, "recipes/end2race.py", "--help"], cwd=REPO, capture_output=True, text=True,
+                          timeout=120, check=True)
+    named = set(__import__("re").findall(r"recipes/\w+\.py", proc.stdout))
+    assert "recipes/collect_demos.py" in named
+    assert [n for n in sorted(named) if not (REPO / n).is_file()] == []
