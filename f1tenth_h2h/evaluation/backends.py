@@ -6,7 +6,7 @@ so `evaluate` collects results and failures the same way whichever backend ran t
 The simulator is deterministic given the scenario seeds and each chunk builds its own
 worlds, so the records do not depend on the backend or on the number of workers.
 
-Ray is an optional extra (``pip install f1tenth_h2h[ray]``). `RayBackend` joins the
+Ray is an optional extra (``pip install -e ".[ray]"``). `RayBackend` joins the
 cluster at ``address`` (or ``$RAY_ADDRESS``), else reuses a Ray already initialised in
 this process, else starts a local one. Each task asks for one CPU and runs numba on one
 thread, as a process-pool worker on a one-core share does.
@@ -25,7 +25,8 @@ from multiprocessing.connection import wait
 from typing import Any, Callable, Iterator, Sequence
 
 from f1tenth_h2h.errors import EvaluationError, F1TenthH2HError  # noqa: F401 (re-exported: raised by evaluate)
-from f1tenth_h2h.workers import RAY_INSTALL_HINT, import_ray, init_ray, process_pool, share_cores  # noqa: F401
+from f1tenth_h2h.workers import (  # noqa: F401
+    MAIN_GUARD_HINT, RAY_INSTALL_HINT, import_ray, init_ray, process_pool, share_cores)
 
 BACKENDS = ("local", "process", "ray")
 
@@ -164,6 +165,8 @@ class _Worker:
         index, self.task = self.task, None
         self.process.join(1.0)
         text = f"worker pid {self.process.pid} died with exit code {self.process.exitcode} while running it"
+        if self.process.exitcode == 1:  # a spawned worker that could not import the main script
+            text += f"; {MAIN_GUARD_HINT}"
         return ChunkOutcome(index, error=RuntimeError(text), traceback=text)
 
     def kill_stuck(self, limit: float) -> ChunkOutcome:

@@ -66,7 +66,8 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
               on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None,
               perturb: Callable[[np.ndarray, dict], None] | None = None,
-              opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> list[dict]:
+              opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT,
+              opponent: Any = None, opponent_kwargs: dict | None = None) -> list[dict]:
     """Run scenarios of one track together in a batched simulator; one record each.
 
     An opponent call slower than ``opponent_step_timeout`` seconds ends its episodes as
@@ -80,9 +81,10 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     place before they are simulated: what ``on_step`` saw stays the label, what ``perturb``
     made is what the car does (noise-injected demonstrations, DART; a learner driving
     with the expert taking over, DAgger).
+    ``opponent`` / ``opponent_kwargs`` replace the scenarios' opponent (`OpponentPool`).
     """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
-    from f1tenth_h2h.envs.opponents import OpponentPool
+    from f1tenth_h2h.envs.opponents import OpponentPool, spec_label
     from f1tenth_h2h.sim.simulator import SimConfig
     from f1tenth_h2h.track.lookup import load_track
 
@@ -90,7 +92,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     track = load_track(scenarios[0].track)
     k = len(scenarios)
     worlds = HeadToHeadWorlds(track, k, sim_config=cfg)
-    opponents = OpponentPool(track, cfg, step_timeout=opponent_step_timeout)
+    opponents = OpponentPool(track, cfg, step_timeout=opponent_step_timeout, opponent=opponent,
+                             opponent_kwargs=opponent_kwargs)
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
@@ -115,6 +118,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
+            if opponent is not None:  # the record names the opponent that drove
+                records[i]["opponent"] = spec_label(opponent)
             done[i] = True
     return records
 
@@ -145,6 +150,8 @@ def evaluate(
     sim_config=None,
     ego_kwargs: dict | None = None,
     opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT,
+    opponent: Any = None,
+    opponent_kwargs: dict | None = None,
 ) -> EvaluationResult:
     """Evaluate an ego agent head-to-head over scenarios.
 
@@ -166,6 +173,12 @@ def evaluate(
             one ends its episodes as ``opponent_fault`` ``"timeout: ..."``. On the process
             backend a worker whose opponent call runs `STUCK_FACTOR` × that + 1 s is killed
             and its chunk's scenarios are recorded so. ``None`` = no limit.
+        opponent: an agent spec (name, ``"package.module:Class"``, class or factory) that
+            drives the opponent of every scenario instead of the one each names; the
+            scenario's line, α_opp and speed cap still go to it. An opponent that does
+            not declare ``speed_scale`` (``speed_cap``) cannot honour α_opp (the cap):
+            that is warned about once (`ScenarioParameterWarning`).
+        opponent_kwargs: extra constructor arguments for the opponent.
 
     Returns:
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
@@ -183,6 +196,7 @@ def evaluate(
 
     scenarios = _checked(scenarios)
     timeout = check_step_timeout(opponent_step_timeout, "opponent_step_timeout")
+    _check_opponents(scenarios, opponent, opponent_kwargs)
     runner = make_backend(backend, workers)
     if isinstance(runner, ProcessBackend) and runner.stuck_after is None and timeout is not None:
         runner = ProcessBackend(runner.workers, stuck_after=STUCK_FACTOR * timeout + 1.0)
@@ -196,7 +210,8 @@ def evaluate(
     errors: list[tuple[list[str], str]] = []
     first_error: BaseException | None = None
     bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
-    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, timeout) for idx in chunks]
+    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, None, timeout, opponent, opponent_kwargs)
+            for idx in chunks]
     for out in runner.map(run_chunk, args):
         idx = chunks[out.index]
         if isinstance(out.error, WorkerTimeout):  # a stuck opponent: its chunk's scenarios are opponent faults
@@ -242,3 +257,18 @@ def _checked(scenarios: Sequence) -> list:
 def _scenario_id(scenario, index: int) -> str:
     """The scenario's id, or its position in the list when it has none."""
     return scenario.scenario_id or f"#{index}"
+
+
+def _check_opponents(scenarios: Sequence, opponent: Any, opponent_kwargs: dict | None) -> None:
+    """Resolve every opponent spec and warn here, in the calling process, about scenario
+    parameters an opponent cannot honour (warnings in worker processes go unseen)."""
+    from f1tenth_h2h.envs.opponents import OpponentPool, warn_unhonoured
+
+    pool = OpponentPool(None, None, opponent, opponent_kwargs)  # checks the arguments' types
+    seen = set()
+    for sc in scenarios:
+        spec = pool.spec_for(sc)
+        key = (spec if isinstance(spec, str) else id(spec), sc.alpha_opp != 1.0, sc.opponent_speed_cap is not None)
+        if key not in seen:
+            seen.add(key)
+            warn_unhonoured(spec, sc, given=opponent_kwargs)
