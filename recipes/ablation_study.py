@@ -1,21 +1,23 @@
-"""What each change of our End2Race recipe adds, one at a time, on the full Austin grid plus laps.
+"""What each change of our End2Race recipe adds, one at a time: the building blocks of the ablation table.
 
-    python recipes/ablation_study.py [--out runs/ablation] [--rows paper teacher dart ppo_paper ppo_ours]
-                                     [--lap-tracks Austin Hockenheim MoscowRaceway Nuerburgring]
+Every row of the table in docs/results.md is one chain of these commands (Austin, quick scale):
 
-Rows, each one change on top of the row before (the quick preset's scale throughout):
+    # 1. demonstrations: the paper's expert, our teacher, our teacher + one DART repeat
+    python recipes/ablation_study.py collect runs/abl/demos_paper
+    python recipes/ablation_study.py collect runs/abl/demos_T  --teacher '{"keep_pace": 0.7, "side_bias": 0.05}'
+    python recipes/ablation_study.py collect runs/abl/demos_TD --teacher '{"keep_pace": 0.7, "side_bias": 0.05}' --dart 1
+    # 2. behaviour cloning (the quick preset's BC: 20 epochs, lr 1e-3 -> 1e-4, 8 episodes a batch)
+    python recipes/ablation_study.py bc runs/abl/bc_T runs/abl/demos_T
+    # 3. a DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
+    python recipes/ablation_study.py dagger runs/abl/dagger_T runs/abl/bc_T/policy.ckpt --teacher '{...}'
+    python recipes/ablation_study.py bc runs/abl/bc_T_dag1 runs/abl/demos_T runs/abl/dagger_T \\
+        --bc '{"epochs": 6, "lr": 3e-4, "lr_final": 1e-4}' --init runs/abl/bc_T/policy.ckpt
+    # 4. PPO from a BC policy, with a preset's PPO settings
+    python recipes/ablation_study.py ppo runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --preset quick
+    # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
+    python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 
-* ``paper``: the paper's method: the paper's lattice expert, BC (20 epochs);
-* ``teacher``: our teacher (``keep_pace``, ``side_bias``; `QUICK_TEACHER`) records the demos;
-* ``dart``: plus one noise-injected repeat of every demonstration (`ActionNoise`);
-* ``ppo_paper``: RecurrentPPO on the ``dart`` BC with the paper method's quick PPO settings;
-* ``ppo_ours``: the same with our PPO settings (the ``quick`` preset's: critic learning rate,
-  value warm-up until the critic explains the returns).
-
-Every row's policy is evaluated on all 720 Austin scenarios (safety, overtakes, collisions by
-phase, `f1tenth_h2h.evaluation.breakdown`) and one timed lap per track. Each row trains in
-``<out>/<row>/`` with the pipeline's own stages, so rows resume and share nothing by accident;
-the table goes to ``<out>/ablation.md`` and ``.json``.
+``eval`` also takes an agent name (``lattice``) with ``--kwargs`` for the teacher rows.
 """
 from __future__ import annotations
 
@@ -25,80 +27,114 @@ import json
 import time
 from pathlib import Path
 
-ROWS = ("paper", "teacher", "dart", "ppo_paper", "ppo_ours")
+PAPER_TRACKS = ("Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring")
 
 
-def row_preset(row: str):
-    """The pipeline preset that trains ``row``, and which stage's policy it evaluates."""
+def collect(args: argparse.Namespace) -> None:
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.training.dataset import DemonstrationDataset
+    from f1tenth_h2h.training.demonstrations import ActionNoise, collect_demonstrations
+
+    teacher = json.loads(args.teacher)
+    collect_demonstrations(load_scenario_set(args.set), args.out, expert="lattice", workers=args.workers,
+                           chunk_size=40, expert_kwargs=teacher or None,
+                           noise=ActionNoise() if args.dart else None, noise_repeats=args.dart, progress=True)
+    print(DemonstrationDataset(args.out).summary())
+
+
+def dagger(args: argparse.Namespace) -> None:
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.training.dataset import DemonstrationDataset
+    from f1tenth_h2h.training.demonstrations import LearnerDriving, collect_demonstrations
+
+    collect_demonstrations(load_scenario_set(args.set), args.out, expert="lattice", workers=args.workers,
+                           chunk_size=40, expert_kwargs=json.loads(args.teacher) or None,
+                           noise=LearnerDriving(args.policy), noise_repeats=1, clean=False, progress=True)
+    print(DemonstrationDataset(args.out).summary())
+
+
+def bc(args: argparse.Namespace) -> None:
+    from f1tenth_h2h.training.bc import BCConfig, train_bc
     from f1tenth_h2h.training.pipeline import PRESETS
 
-    quick, paper = PRESETS["quick"], PRESETS["quick_paper"]
-    no_dart = dataclasses.replace(quick, demo_noise=None, demo_noise_repeats=0)
-    presets = {
-        "paper": (dataclasses.replace(paper, name="ablation_paper"), "bc"),
-        "teacher": (dataclasses.replace(no_dart, name="ablation_teacher"), "bc"),
-        "dart": (dataclasses.replace(quick, name="ablation_dart"), "bc"),
-        "ppo_paper": (dataclasses.replace(quick, name="ablation_dart", ppo=paper.ppo), "ppo"),
-        "ppo_ours": (dataclasses.replace(quick, name="ablation_dart"), "ppo"),
-    }
-    return presets[row]
+    config = dataclasses.replace(PRESETS["quick"].bc, num_threads=args.threads, init_from=args.init,
+                                 **json.loads(args.bc))
+    print(train_bc(args.data if len(args.data) > 1 else args.data[0], args.out, config))
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--out", default="runs/ablation", help="folder of the rows' runs and the table")
-    p.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS))
-    p.add_argument("--lap-tracks", nargs="+", default=["Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring"])
-    p.add_argument("--workers", type=int, default=2)
-    args = p.parse_args()
+def ppo(args: argparse.Namespace) -> None:
+    from f1tenth_h2h.training.pipeline import PRESETS
+    from f1tenth_h2h.training.ppo import finetune_ppo
 
+    config = dataclasses.replace(PRESETS[args.preset].ppo, variant="gru", **json.loads(args.ppo))
+    print(finetune_ppo(args.policy, args.out, config))
+
+
+def evaluate_row(args: argparse.Namespace) -> None:
     from f1tenth_h2h.atomic import write_json
-    from f1tenth_h2h.evaluation.breakdown import PHASES, breakdown
+    from f1tenth_h2h.evaluation.breakdown import breakdown, breakdown_markdown
     from f1tenth_h2h.evaluation.head_to_head import evaluate
     from f1tenth_h2h.evaluation.tables import track_scenarios
     from f1tenth_h2h.evaluation.timed_trial import timed_trial
-    from f1tenth_h2h.training.pipeline import RunPaths, stage_bc, stage_demos
-    from f1tenth_h2h.training.ppo import finetune_ppo
 
-    out = Path(args.out)
+    from f1tenth_h2h.evaluation.report import AgentSpec
+
+    kwargs = json.loads(args.kwargs)
+    spec = AgentSpec.coerce(("learned", {"path": args.agent, **kwargs}) if Path(args.agent).suffix
+                            else (args.agent, kwargs))
     grid, _ = track_scenarios("Austin", "grid")
-    results_path = out / "ablation.json"
-    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
-    for row in args.rows:
-        preset, stage = row_preset(row)
-        # BC rows train in their own folder; the PPO rows share the dart row's demos and BC
-        paths = RunPaths(out / ("dart" if stage == "ppo" else row))
-        t0 = time.time()
-        stage_demos(preset, paths, workers=args.workers)
-        stage_bc(preset, paths)
-        policy = paths.bc("gru") / "policy.ckpt"
-        if stage == "ppo":
-            policy = finetune_ppo(policy, out / row / "ppo", dataclasses.replace(preset.ppo, variant="gru")).policy_path
-        spec = ("learned", {"path": str(policy)})
-        res = evaluate(spec, grid, workers=args.workers, progress=True)
-        total = breakdown(res.records)[-1]
-        laps = {t: timed_trial(spec, t) for t in args.lap_tracks}
-        results[row] = {
-            "policy": str(policy), "safety_pct": total["safety_pct"], "overtake_pct": total["overtake_pct"],
-            **{p: total[p] for p in PHASES}, "mean_speed": res.summary["mean_speed"],
-            "laps": {t: {"completed": bool(r["completed"]), "lap_time": float(r["lap_time"]),
-                         "mean_speed": float(r["mean_speed"])} for t, r in laps.items()},
-            "seconds": round(time.time() - t0, 1),
-        }
-        write_json(results_path, results)
-        print(f"[ablation] {row}: safety {total['safety_pct']:.1f} %, overtakes {total['overtake_pct']:.1f} %", flush=True)
-    lines = ["| row | safety % | overtake % | " + " | ".join(PHASES) + " | laps done | lap s / m/s per track |",
-             "|---|---|---|" + "---|" * len(PHASES) + "---|---|"]
-    for row in [r for r in ROWS if r in results]:
-        r = results[row]
-        laps = "; ".join(f"{t}: {v['lap_time']:.1f} / {v['mean_speed']:.1f}" if v["completed"] else f"{t}: crash"
-                         for t, v in r["laps"].items())
-        done = sum(v["completed"] for v in r["laps"].values())
-        lines.append(f"| {row} | {r['safety_pct']:.1f} | {r['overtake_pct']:.1f} | "
-                     + " | ".join(str(r[p]) for p in PHASES) + f" | {done}/{len(r['laps'])} | {laps} |")
-    (out / "ablation.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    t0 = time.time()
+    res = evaluate(spec, grid, workers=args.workers, progress=True)
+    print(f"Austin grid: safety {res.summary['safety_pct']:.1f} %, overtakes {res.summary['overtake_pct']:.1f} %, "
+          f"mean speed {res.summary['mean_speed']:.2f} m/s ({time.time() - t0:.0f} s)")
+    print(breakdown_markdown(res.records))
+    laps = {}
+    for track in args.laps:
+        r = timed_trial(spec, track)
+        laps[track] = {"completed": bool(r["completed"]), "lap_time": float(r["lap_time"]),
+                       "mean_speed": float(r["mean_speed"])}
+        print(f"lap {track}: " + (f"{r['lap_time']:.1f} s" if r["completed"] else "crash")
+              + f", {r['mean_speed']:.2f} m/s")
+    write_json(args.out, {"agent": args.agent, "kwargs": kwargs, "summary": res.summary,
+                          "breakdown": breakdown(res.records), "laps": laps})
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    teacher = dict(default="{}", help="LatticePlanner options of the teacher, JSON ({} = the paper's expert)")
+
+    c = sub.add_parser("collect", help="record demonstrations")
+    c.add_argument("out")
+    c.add_argument("--teacher", **teacher)
+    c.add_argument("--dart", type=int, default=0, help="noise-injected repeats per scenario")
+    d = sub.add_parser("dagger", help="one DAgger round: the policy drives, the teacher labels and takes over")
+    d.add_argument("out")
+    d.add_argument("policy")
+    d.add_argument("--teacher", **teacher)
+    for q in (c, d):
+        q.add_argument("--set", default="austin_grid_v1")
+        q.add_argument("--workers", type=int, default=2)
+    b = sub.add_parser("bc", help="behaviour cloning (the quick preset's settings, overridable)")
+    b.add_argument("out")
+    b.add_argument("data", nargs="+", help="demonstration folders, trained on together")
+    b.add_argument("--bc", default="{}", help="BCConfig field overrides, JSON")
+    b.add_argument("--init", default=None, help="start from this .ckpt")
+    b.add_argument("--threads", type=int, default=1)
+    o = sub.add_parser("ppo", help="PPO fine-tuning with a preset's PPO settings")
+    o.add_argument("out")
+    o.add_argument("policy")
+    o.add_argument("--preset", default="quick")
+    o.add_argument("--ppo", default="{}", help="PPOConfig field overrides, JSON")
+    e = sub.add_parser("eval", help="a table row: the full Austin grid and one lap per track")
+    e.add_argument("agent", help="a .ckpt or an agent name")
+    e.add_argument("--kwargs", default="{}", help="agent options, JSON")
+    e.add_argument("--out", required=True, help="row JSON")
+    e.add_argument("--laps", nargs="*", default=list(PAPER_TRACKS))
+    e.add_argument("--workers", type=int, default=2)
+    args = p.parse_args()
+    {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "eval": evaluate_row}[args.command](args)
 
 
 if __name__ == "__main__":

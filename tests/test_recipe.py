@@ -55,7 +55,7 @@ def test_presets_are_complete_and_paper_scale_is_the_papers():
     # the paper method at quick scale: the paper's expert, no noise; ours: our teacher, one DART repeat
     assert (get_preset("quick_paper").expert_kwargs, get_preset("quick_paper").demo_noise_repeats) == ({}, 0)
     assert get_preset("quick").expert_kwargs and get_preset("quick").demo_noise_repeats == 1
-    assert get_preset("quick").bc == get_preset("quick_paper").bc  # BC itself is the same
+    assert get_preset("quick").dagger_rounds == 1 and get_preset("quick_paper").dagger_rounds == 0
     paper = get_preset("paper")
     assert (paper.bc.epochs, paper.bc.lr) == (500, 1e-4)
     assert (paper.ppo.iterations, paper.ppo.lr, paper.ppo.clip_range, paper.ppo.n_envs) == (500, 1e-5, 0.2, None)

@@ -69,6 +69,18 @@ range is below ``range_max``; walls count, as they do in the scan), speed scales
 As in the paper the planner treats the scan as static ("forward-only"): a car
 alongside is not predicted, so the expert may cut back in early and sideswipe. No
 opponent model or extra rule is added.
+
+**Our teacher** (options, off by default so ``make_agent("lattice")`` stays the paper's):
+
+* ``keep_pace = ρ``: each cost point's clearance is also taken as if what the car sees
+  kept ``ρ`` of its speed, and the worse of the two counts. A car alongside then blocks a
+  lateral move toward it until it is behind, which removes the early cut-back: on the
+  full Austin grid, alongside collisions 46 → 4, safety 92.5 → 98.3 %, overtakes 91.8 →
+  96.2 % at ``ρ = 0.7``.
+* ``side_bias``: a cost per metre of offset to the right, far below a speed step, so
+  near-ties (a centred car ahead on a straight) are passed on the left every time. The
+  paper's expert breaks them by rounding noise, a coin flip a student cannot learn and
+  averages into a timid middle. With ``ρ = 0.7``: 98.2 % safety, 94.9 % overtakes.
 """
 from __future__ import annotations
 

@@ -137,13 +137,17 @@ PRESETS: dict[str, Preset] = {
         trajectory_figures=1, gif=False,
     ),
     "quick": Preset(
-        name="quick", description="our End2Race at laptop scale: a 2-core CPU in under an hour",
+        name="quick", description="our End2Race at laptop scale: a 2-core CPU in about an hour",
         # the teacher: the paper's lattice expert plus keep_pace (no cut-back while a car is alongside)
         # and side_bias (a learnable pass side); one noise-injected (DART) repeat of every demonstration
         expert_kwargs=QUICK_TEACHER, demo_noise=ActionNoise(), demo_noise_repeats=1,
-        bc=BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
-        # the transformer costs ~10x the GRU per epoch on a CPU: paper preset only
-        ablation=("no_norm", "linear_norm", "mlp", "lstm"), ablation_epochs=8,
+        bc=BCConfig(epochs=12, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
+        # one DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
+        dagger_rounds=1, dagger_bc=BCConfig(epochs=4, lr=3e-4, lr_final=1e-4, batch_size=8, checkpoint_every=1),
+        # the transformer costs ~10x the GRU per epoch on a CPU, and no/linear normalisation change
+        # little: paper preset only; the LSTM is what the LSTM PPO run starts from
+        ablation=("mlp", "lstm"), ablation_epochs=4,
+        # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
                       learn_std=False, value_warmup=2, warmup_until_ev=0.3, max_value_warmup=6,
                       critic_lr_scale=30.0, shuffle_scenarios=True, snapshot_every=0),
@@ -349,12 +353,13 @@ def evaluation_agents(preset: Preset, paths: RunPaths, compare: RunPaths | None 
     if preset.ppo_lstm is not None:
         agents["PPO (LSTM)"] = _learned(paths.ppo("lstm") / "policy.ckpt")
     if compare is not None:
-        for label, path in ((COMPARE_LABELS[0], compare.bc("gru") / "policy.ckpt"),
-                            (COMPARE_LABELS[1], compare.ppo("gru") / "policy.ckpt")):
-            if not path.is_file():
-                raise TrainingError(f"--compare {compare.root}: {path} does not exist; run "
-                                    f"`python recipes/end2race.py --preset quick_paper --stages demos bc ppo` first")
-            agents[label] = _learned(path)
+        found = {label: path for label, path in ((COMPARE_LABELS[0], compare.bc("gru") / "policy.ckpt"),
+                                                 (COMPARE_LABELS[1], compare.ppo("gru") / "policy.ckpt"))
+                 if path.is_file()}
+        if not found:
+            raise TrainingError(f"--compare {compare.root}: it holds no bc/gru/policy.ckpt or ppo/gru/policy.ckpt; "
+                                "run `python recipes/end2race.py --preset quick_paper --stages demos bc ppo` first")
+        agents |= {label: _learned(path) for label, path in found.items()}
     agents.update(preset.baselines)
     missing = [p for p in (paths.bc("gru") / "policy.ckpt", paths.ppo("gru") / "policy.ckpt") if not p.is_file()]
     if missing:
