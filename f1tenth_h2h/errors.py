@@ -26,6 +26,10 @@ class SimulationError(F1TenthH2HError):
     """Bad input to the simulator (shapes, NaN actions, unknown options)."""
 
 
+class EnvError(F1TenthH2HError, RuntimeError):
+    """An env used out of order: ``step()`` before ``reset()`` or after the episode ended."""
+
+
 class ScenarioError(F1TenthH2HError):
     """A scenario or scenario-set file is invalid (the message names the field)."""
 

@@ -6,9 +6,10 @@ import re
 import numpy as np
 import pytest
 
-from f1tenth_h2h.envs import H2HParallelEnv
+from f1tenth_h2h.envs import H2HEnv, H2HParallelEnv
 from f1tenth_h2h.envs.core import RL_MIN_SPEED
-from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.envs.vec_env import H2HVecEnv
+from f1tenth_h2h.errors import EnvError, ScenarioError, SimulationError, TrackNotFoundError
 from f1tenth_h2h.evaluation import evaluate
 from f1tenth_h2h.scenarios import ScenarioSet
 from f1tenth_h2h.sim.simulator import SLIP_LIMIT, YAW_RATE_LIMIT, SimConfig
@@ -82,3 +83,51 @@ def test_cars_overlapping_at_the_start_are_refused(track):
     env.reset(seed=0, options={"scenario": scenario(delta_s0=0.0, r_opp="left")})  # side by side is fine
     with _raises("delta_s0 = 0.3 m"):
         env.reset(options={"scenario": scenario(delta_s0=0.3, r_opp="center")})
+
+
+# ------------------------------------------------------------------ package errors instead of raw ones
+@pytest.mark.parametrize("shape", [(2, 1), (1, 2), (3,), ()])
+def test_all_envs_refuse_the_same_wrong_action_shapes(track, shape):
+    """(2, 1) and (1, 2) were reshaped by the ParallelEnv/gym env but refused by the VecEnv."""
+    bad = np.ones(shape)
+    penv = H2HParallelEnv(track, [scenario()], beam_stride=8)
+    penv.reset(seed=0)
+    with pytest.raises(SimulationError, match=re.escape(f"action of 'ego' must have shape (2,) (steer, speed), got shape {shape}")):
+        penv.step({"ego": bad, "opponent": np.zeros(2)})
+    env = H2HEnv(track, [scenario()])
+    env.reset(seed=0)
+    with pytest.raises(SimulationError, match=re.escape(f"got shape {shape}")):
+        env.step(bad)
+    venv = H2HVecEnv(track, 2, [scenario()])
+    venv.reset()
+    with pytest.raises(SimulationError, match=re.escape(f"actions (one row per env) must have shape (2, 2) (steer, speed), got shape {np.ones((2, *shape)).shape}")):
+        venv.step(np.ones((2, *shape)))
+    with pytest.raises(SimulationError, match="must be numbers of shape"):
+        penv.step({"ego": "fast", "opponent": np.zeros(2)})
+
+
+def test_step_before_reset_is_an_env_error(track):
+    for env, action in ((H2HEnv(track, [scenario()]), np.zeros(2)),
+                        (H2HVecEnv(track, 2, [scenario()]), np.zeros((2, 2))),
+                        (H2HParallelEnv(track, [scenario()], beam_stride=8), None)):
+        with pytest.raises(EnvError, match=re.escape("step() called before reset()")):
+            if action is None:
+                env.step({"ego": np.zeros(2), "opponent": np.zeros(2)})
+            else:
+                env.step(action)
+
+
+def test_reset_takes_a_scenario_dict(track):
+    env = H2HParallelEnv(track, [scenario()], beam_stride=8)
+    _, infos = env.reset(seed=0, options={"scenario": scenario(s0=30.0).to_dict()})
+    assert env.scenario.s0 == 30.0 and infos["ego"]["scenario"]["s0"] == 30.0
+    with _raises("bogus: unknown scenario field"):
+        env.reset(options={"scenario": {**scenario().to_dict(), "bogus": 1}})
+    with _raises("options['scenario']: expected a Scenario or a dict of its fields, got int"):
+        env.reset(options={"scenario": 3})
+
+
+@pytest.mark.parametrize("make", [lambda: H2HParallelEnv(None), lambda: H2HEnv(None), lambda: H2HVecEnv(None, 2)])
+def test_track_none_is_refused(make):
+    with pytest.raises(TrackNotFoundError, match=re.escape("track must be a track name (e.g. 'Austin', 'procedural:0'), a track folder path or a Track, got None")):
+        make()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
 
 OBS_KEYS = ("scan", "speed", "pose", "velocity", "yaw_rate", "steer", "frenet")
@@ -23,6 +24,18 @@ def action_space() -> spaces.Box:
         high=np.array([STEER_LIMIT, SPEED_MAX], dtype=np.float32),
         dtype=np.float32,
     )
+
+
+def check_action(action, shape: tuple[int, ...], who: str) -> np.ndarray:
+    """``action`` as float64 of exactly ``shape`` (``(2,)`` per car, ``(n_envs, 2)`` for the
+    VecEnv); every env refuses other shapes, e.g. ``(2, 1)``, the same way."""
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise SimulationError(f"{who} must be numbers of shape {shape} (steer, speed), got {action!r}") from err
+    if arr.shape != shape:
+        raise SimulationError(f"{who} must have shape {shape} (steer, speed), got shape {arr.shape}")
+    return arr
 
 
 def observation_space(n_beams: int, range_max: float, track_length: float, view: str = "full") -> spaces.Space:

@@ -11,12 +11,14 @@ from f1tenth_h2h.envs.core import HeadToHeadWorlds
 from f1tenth_h2h.envs.observations import (
     VIEWS,
     action_space,
+    check_action,
     flat_observation,
     observation_space,
     select,
 )
 from f1tenth_h2h.envs.rewards import RewardConfig
-from f1tenth_h2h.envs.scenario_source import ScenarioSource
+from f1tenth_h2h.envs.scenario_source import ScenarioSource, as_scenario
+from f1tenth_h2h.errors import EnvError
 from f1tenth_h2h.sim.simulator import SimConfig
 
 AGENTS = ("ego", "opponent")
@@ -38,7 +40,8 @@ class H2HParallelEnv(ParallelEnv):
 
     ## Action Space
     ``(steer, speed)`` targets for the F1TENTH gym's command controller; values are
-    clipped to the limits; NaN/inf raise `SimulationError`.
+    clipped to the limits (speed below ``sim_config.min_speed``, 0 by default, is raised
+    to it: no reversing); NaN/inf or a shape other than ``(2,)`` raise `SimulationError`.
 
     ## Observation Space
     See `f1tenth_h2h.envs.observations.observation_space`: LiDAR scan (B beams, beam
@@ -52,11 +55,12 @@ class H2HParallelEnv(ParallelEnv):
 
     ## Starting State
     From a scenario ``(track, s0, Δs0, r_opp, α_opp, duration, …)``: ``options={"scenario":
-    s}`` at reset, else the next from ``scenarios`` (cycled), else one sampled with the
+    s}`` at reset (a `Scenario` or a dict of its fields), else the next from ``scenarios`` (cycled), else one sampled with the
     reset seed. Both cars start at rest unless the scenario says otherwise.
 
     ## Episode End
-    Terminated when either car collides (wall or other car); truncated at the scenario
+    Terminated when either car collides (wall or other car) or its physics diverge (kind
+    ``diverged``: a state past the car's bounds); truncated at the scenario
     duration. The final ``infos`` of both agents hold ``"outcome"``: ``collision``,
     ``overtake`` (ego ahead by ≥ 0.58 m) or ``follow``, with the gap, progress, mean
     speed, peak lateral acceleration and collision kind.
@@ -90,13 +94,13 @@ class H2HParallelEnv(ParallelEnv):
         params=None,
         render_mode: str | None = None,
     ) -> None:
-        from f1tenth_h2h.track.lookup import load_track
+        from f1tenth_h2h.track.lookup import resolve_track
 
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.track = load_track(track) if isinstance(track, str) else track
+        self.track = resolve_track(track)
         cfg = sim_config or SimConfig(beam_stride=beam_stride)
         self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward)
         self.view = view
@@ -121,7 +125,10 @@ class H2HParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
-        scenario = (options or {}).get("scenario") or self.source.next(self._np_random)
+        if options is not None and not isinstance(options, dict):
+            raise EnvError(f"reset(options=...) must be a dict or None, got {type(options).__name__}")
+        given = (options or {}).get("scenario")
+        scenario = as_scenario(given, "options['scenario']") if given is not None else self.source.next(self._np_random)
         self.scenario = scenario
         noise_seed = int(self._np_random.integers(2**31)) if seed is not None else None
         obs = self.worlds.reset_worlds([0], [scenario], seed=noise_seed)
@@ -140,9 +147,9 @@ class H2HParallelEnv(ParallelEnv):
     def advance(self, actions: dict[str, np.ndarray], opponent_fault: str | None = None):
         """`step`, optionally ending the episode because the opponent failed."""
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+            raise EnvError("step() called before reset() or after the episode ended; call reset() first")
         for i, a in enumerate(AGENTS):
-            self._actions[0, i] = np.asarray(actions[a], dtype=np.float64).reshape(2)
+            self._actions[0, i] = check_action(actions[a], (2,), f"action of {a!r}")
         faults = [opponent_fault] if opponent_fault is not None else None
         obs, rew, term, trunc, outcomes = self.worlds.step(self._actions, faults=faults)
         observations = self._observe(obs)

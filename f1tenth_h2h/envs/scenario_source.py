@@ -11,6 +11,17 @@ DEFAULT_LINES = ("left", "center", "right")
 DEFAULT_ALPHAS = (0.4, 0.6, 0.8)
 
 
+def as_scenario(value: Any, what: str = "scenario"):
+    """A `Scenario` from a Scenario or a dict of its fields (``Scenario.from_dict``)."""
+    from f1tenth_h2h.scenarios import Scenario
+
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, dict):
+        return Scenario.from_dict(value)
+    raise ScenarioError(f"{what}: expected a Scenario or a dict of its fields, got {type(value).__name__}")
+
+
 class ScenarioSource:
     """Hands out scenarios for resets.
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.parallel import H2HParallelEnv
+from f1tenth_h2h.errors import EnvError
 
 
 class H2HEnv(gymnasium.Env):
@@ -58,6 +59,8 @@ class H2HEnv(gymnasium.Env):
         return {k: v[:, 1] for k, v in obs.items()}
 
     def step(self, action):
+        if self._opp_obs is None:
+            raise EnvError("step() called before reset(); call reset() first")
         scenario = self.parallel.scenario
         opp_action, faults = self.opponents.act([scenario], self._opp_obs)  # (0, 0) if it failed
         actions = {"ego": np.asarray(action, dtype=np.float64), "opponent": opp_action[0]}

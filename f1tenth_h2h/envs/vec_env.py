@@ -13,10 +13,11 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
-from f1tenth_h2h.envs.observations import VIEWS, action_space, flat_observation, observation_space
+from f1tenth_h2h.envs.observations import VIEWS, action_space, check_action, flat_observation, observation_space
 from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.envs.scenario_source import ScenarioSource
+from f1tenth_h2h.errors import EnvError
 from f1tenth_h2h.sim.simulator import SimConfig
 
 
@@ -51,11 +52,11 @@ class H2HVecEnv(VecEnv):
         params=None,
         seed: int | None = None,
     ) -> None:
-        from f1tenth_h2h.track.lookup import load_track
+        from f1tenth_h2h.track.lookup import resolve_track
 
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
-        self.track = load_track(track) if isinstance(track, str) else track
+        self.track = resolve_track(track)
         cfg = sim_config or SimConfig(beam_stride=beam_stride)
         self.worlds = HeadToHeadWorlds(self.track, n_envs, sim_config=cfg, params=params, reward=reward)
         self.view = view
@@ -80,10 +81,9 @@ class H2HVecEnv(VecEnv):
         return self._ego_view()
 
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=np.float64)
-        if actions.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2) = (steer, speed) per env, got {actions.shape}")
-        self._actions[:, 0] = actions
+        if self._obs is None:
+            raise EnvError("step() called before reset(); call reset() first")
+        self._actions[:, 0] = check_action(actions, (self.num_envs, 2), "actions (one row per env)")
 
     def step_wait(self):
         w = self.worlds

@@ -67,7 +67,7 @@ def load_policy(path: str | os.PathLike, expect: str | NetworkConfig | None = No
     doc = read_checkpoint(path, map_location)
     try:
         config = NetworkConfig.from_dict(doc["config"])
-    except (TypeError, KeyError, PolicyError) as err:
+    except (TypeError, ValueError, KeyError, AttributeError, PolicyError) as err:
         raise PolicyError(f"{path}: bad network config in checkpoint: {err}") from err
     if expect is not None:
         wanted = variant_config(expect)

@@ -16,6 +16,8 @@ one world of a batch work the same way for every variant.
 """
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -65,11 +67,18 @@ class NetworkConfig:
             raise PolicyError(f"NetworkConfig.core must be one of {CORES}, got {self.core!r}")
         if self.normalisation not in NORMALISATIONS:
             raise PolicyError(f"NetworkConfig.normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        for name in ("k", "range_max", "mask_p"):  # a checkpoint's config may hold anything
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise PolicyError(f"NetworkConfig.{name} must be a finite number, got {value!r}")
         if not 0.0 <= self.mask_p < 1.0:
             raise PolicyError(f"NetworkConfig.mask_p must be in [0, 1), got {self.mask_p}")
+        if not (self.k > 0 and self.range_max > 0):
+            raise PolicyError(f"NetworkConfig.k and range_max must be > 0, got {self.k!r} and {self.range_max!r}")
         for name in ("n_beams", "speed_dim", "hidden", "head_hidden", "history", "layers", "heads", "ff"):
-            if int(getattr(self, name)) < 1:
-                raise PolicyError(f"NetworkConfig.{name} must be a positive integer, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+                raise PolicyError(f"NetworkConfig.{name} must be a positive integer, got {value!r}")
         if self.core == "transformer" and self.embed_dim % self.heads:
             raise PolicyError(f"transformer: {self.heads} heads do not divide the {self.embed_dim}-d embedding")
 

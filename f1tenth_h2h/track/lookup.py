@@ -264,6 +264,18 @@ def load_track(
     )
 
 
+def resolve_track(track: "Track | str | os.PathLike") -> Track:
+    """A `Track` as given, or loaded by name or path (`load_track`); anything else is refused."""
+    if isinstance(track, Track):
+        return track
+    if isinstance(track, (str, os.PathLike)):
+        return load_track(track)
+    raise TrackNotFoundError(
+        f"track must be a track name (e.g. 'Austin', 'procedural:0'), a track folder path or a Track, "
+        f"got {track!r}"
+    )
+
+
 def list_tracks(directory: str | os.PathLike | None = None) -> list[str]:
     """Sorted names :func:`load_track` accepts: tracks on disk plus the downloadable ones
     (``"procedural:<seed>"`` is accepted too but not listed)."""
@@ -427,5 +439,5 @@ def download_tracks(
 __all__ = [
     "ARCHIVE_COMMIT", "ARCHIVE_SHA256", "ARCHIVE_URL", "KNOWN_TRACKS", "PAPER_TRACKS",
     "PAPER_TRACK_MANIFEST", "cache_dir", "clear_track_cache", "download_tracks",
-    "list_tracks", "load_track", "tracks_cache_dir",
+    "list_tracks", "load_track", "resolve_track", "tracks_cache_dir",
 ]

@@ -46,6 +46,8 @@ from __future__ import annotations
 import json
 import os
 import warnings
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Iterator
 
@@ -78,12 +80,16 @@ def write_shard(path: str | os.PathLike, steps: dict[str, np.ndarray], offsets: 
     return atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
 
+SHARD_READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
+"""What reading a damaged (e.g. truncated) ``.npz`` can raise; turned into `DatasetError`."""
+
+
 def read_shard_meta(path: str | os.PathLike) -> dict:
     """The JSON metadata of a shard, without reading its step arrays."""
     try:
         with np.load(path, allow_pickle=False) as z:
             return json.loads(str(z["meta"]))
-    except (OSError, ValueError, KeyError) as err:
+    except SHARD_READ_ERRORS as err:
         raise DatasetError(f"{path}: not a readable demonstration shard ({type(err).__name__}: {err})") from err
 
 
@@ -93,7 +99,7 @@ def read_shard(path: str | os.PathLike) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as z:
             out = {k: z[k] for k in (*STEP_KEYS, "offsets")}
             out["meta"] = json.loads(str(z["meta"]))
-    except (OSError, ValueError, KeyError) as err:
+    except SHARD_READ_ERRORS as err:
         raise DatasetError(f"{path}: not a readable demonstration shard ({type(err).__name__}: {err})") from err
     return out
 

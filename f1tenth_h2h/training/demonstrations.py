@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import time
+import warnings
 from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Sequence
@@ -198,7 +199,12 @@ def collect_demonstrations(
     if resume:
         for k, idx in enumerate(plan):
             if (out / shard_name(k)).exists():
-                meta = read_shard_meta(out / shard_name(k))
+                try:
+                    meta = read_shard_meta(out / shard_name(k))
+                except DatasetError as err:  # damaged (e.g. truncated by a full disk): collect it again
+                    warnings.warn(f"{err}; collecting this shard again", stacklevel=2)
+                    (out / shard_name(k)).unlink()
+                    continue
                 if meta.get("fingerprint") != fingerprint or meta.get("scenario_ids") != [ids[i] for i in idx]:
                     raise DatasetError(f"{out / shard_name(k)} belongs to another collection "
                                        f"(fingerprint {meta.get('fingerprint')}, expected {fingerprint}); "
