@@ -48,6 +48,24 @@ def test_reversing_in_the_env_ends_as_diverged_with_sound_observations(track):
     assert abs(env.worlds.sim.state[0, 0, 6]) <= SLIP_LIMIT
 
 
+@pytest.mark.parametrize("min_speed", [None, -5.0])
+def test_random_actions_in_the_vecenv_give_sound_observations(track, min_speed):
+    """Random actions, as from an untrained PPO policy (before: 5 of 8 worlds diverged or at 1e170)."""
+    venv = H2HVecEnv(track, 8, sim_config=SimConfig(beam_stride=8, min_speed=min_speed, threads=1), seed=0)
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    kinds = set()
+    for k in range(120):
+        if k % 8 == 0:
+            a = np.stack([rng.uniform(-0.42, 0.42, 8), rng.uniform(-5.0, 17.9, 8)], axis=-1)
+        obs, _, dones, infos = venv.step(a)
+        assert np.isfinite(obs).all() and np.abs(obs[:, -1]).max() <= 21.0
+        sim = venv.worlds.sim
+        assert np.isfinite(sim.state).all() and np.abs(sim.state[..., 5]).max() <= YAW_RATE_LIMIT
+        kinds |= {info["collision_kind"] for info, done in zip(infos, dones) if done}
+    assert kinds <= {None, "wall", "car", "diverged"}
+
+
 # ------------------------------------------------------------------ scenarios the envs and evaluate() refuse
 def _raises(message: str):
     return pytest.raises(ScenarioError, match=re.escape(message))
