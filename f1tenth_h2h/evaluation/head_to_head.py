@@ -12,7 +12,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.errors import F1TenthH2HError, ScenarioError
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
 
 
@@ -196,7 +196,12 @@ def _checked(scenarios: Sequence) -> list:
     for i, sc in enumerate(items):
         if not hasattr(sc, "track"):
             raise ScenarioError(f"scenarios[{i}]: expected a Scenario, got {type(sc).__name__}")
-    lengths = {name: load_track(name).length for name in dict.fromkeys(sc.track for sc in items)}
+    lengths = {}
+    for name in dict.fromkeys(sc.track for sc in items):
+        try:
+            lengths[name] = load_track(name).length
+        except F1TenthH2HError:  # that track's chunks fail and are reported; the others keep their records
+            pass
     return check_scenarios(scenarios if hasattr(scenarios, "check_track_lengths") else items, lengths)
 
 

@@ -220,7 +220,9 @@ def check_scenarios(scenarios: "Sequence[Scenario] | ScenarioSet", lap_lengths: 
 
     Args:
         scenarios: a `ScenarioSet` or a sequence of `Scenario`.
-        lap_lengths: centerline lap length in metres of every track the scenarios name.
+        lap_lengths: centerline lap length in metres per track; scenarios on a track
+            not in it are left unchecked (evaluate() leaves a track that cannot be
+            loaded to its own chunk, which reports the error).
 
     Raises:
         ScenarioError: naming the scenario and the field.
@@ -233,9 +235,8 @@ def check_scenarios(scenarios: "Sequence[Scenario] | ScenarioSet", lap_lengths: 
     for i, sc in enumerate(out):
         if not isinstance(sc, Scenario):
             raise ScenarioError(f"scenarios[{i}]: expected a Scenario, got {type(sc).__name__}")
-        if sc.track not in lap_lengths:
-            raise ScenarioError(f"scenarios[{i}]: no lap length for track {sc.track!r}")
-        initial_frenet(sc, lap_lengths[sc.track])
+        if sc.track in lap_lengths:
+            initial_frenet(sc, lap_lengths[sc.track])
     return out
 
 
