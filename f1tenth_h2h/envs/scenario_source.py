@@ -37,7 +37,7 @@ def resolve_track_and_scenarios(track: Any, scenarios: Any) -> tuple[Any, Any]:
     Raises:
         ScenarioError: ``track=None`` with scenarios on several tracks.
     """
-    from f1tenth_h2h.track.lookup import load_track
+    from f1tenth_h2h.track.lookup import resolve_track
 
     scenarios = load_scenarios(scenarios) if scenarios is not None else None
     if track is None:
@@ -51,9 +51,18 @@ def resolve_track_and_scenarios(track: Any, scenarios: Any) -> tuple[Any, Any]:
                     f"({', '.join(map(repr, tracks[:6]))}); pass track=... and the scenarios of that track"
                 )
             track = tracks[0]
-    if isinstance(track, (str, os.PathLike)):
-        track = load_track(track)
-    return track, scenarios
+    return resolve_track(track), scenarios  # a name, a folder or a Track; anything else is refused
+
+
+def as_scenario(value: Any, what: str = "scenario"):
+    """A `Scenario` from a Scenario or a dict of its fields (``Scenario.from_dict``)."""
+    from f1tenth_h2h.scenarios import Scenario
+
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, dict):
+        return Scenario.from_dict(value)
+    raise ScenarioError(f"{what}: expected a Scenario or a dict of its fields, got {type(value).__name__}")
 
 
 class ScenarioSource:

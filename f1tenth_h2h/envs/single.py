@@ -9,6 +9,7 @@ import numpy as np
 from f1tenth_h2h.envs.observations import NormalizedActions
 from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.parallel import H2HParallelEnv, env_sim_config
+from f1tenth_h2h.errors import EnvError
 from f1tenth_h2h.sim.simulator import SimConfig
 
 
@@ -78,6 +79,8 @@ class H2HEnv(gymnasium.Env):
         return {k: v[:, 1] for k, v in obs.items()}
 
     def step(self, action):
+        if self._opp_obs is None:
+            raise EnvError("step() called before reset(); call reset() first")
         scenario = self.parallel.scenario
         opp_action, faults = self.opponents.act([scenario], self._opp_obs)  # (0, 0) if it failed
         action = self.action_map(action) if self.action_map is not None else np.asarray(action, dtype=np.float64)

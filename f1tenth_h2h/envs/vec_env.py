@@ -13,11 +13,12 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
-from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, flat_observation, observation_space
+from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, check_action, flat_observation, observation_space
 from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.parallel import env_sim_config, final_info
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.envs.scenario_source import ScenarioSource, resolve_track_and_scenarios
+from f1tenth_h2h.errors import EnvError
 from f1tenth_h2h.sim.simulator import SimConfig
 
 
@@ -94,9 +95,9 @@ class H2HVecEnv(VecEnv):
         return self._ego_view()
 
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=np.float64)
-        if actions.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2) = (steer, speed) per env, got {actions.shape}")
+        if self._obs is None:
+            raise EnvError("step() called before reset(); call reset() first")
+        actions = check_action(actions, (self.num_envs, 2), "actions (one row per env)")
         self._actions[:, 0] = self.action_map(actions) if self.action_map is not None else actions
 
     def step_wait(self):

@@ -279,6 +279,18 @@ def load_track(
     )
 
 
+def resolve_track(track: "Track | str | os.PathLike") -> Track:
+    """A `Track` as given, or loaded by name or path (`load_track`); anything else is refused."""
+    if isinstance(track, Track):
+        return track
+    if isinstance(track, (str, os.PathLike)):
+        return load_track(track)
+    raise TrackNotFoundError(
+        f"track must be a track name (e.g. 'Austin', 'procedural:0'), a track folder path or a Track, "
+        f"got {track!r}"
+    )
+
+
 def list_tracks(directory: str | os.PathLike | None = None) -> list[str]:
     """Sorted names :func:`load_track` accepts: tracks on disk plus the downloadable ones
     (``"procedural:<seed>"`` is accepted too but not listed)."""
@@ -509,5 +521,6 @@ def download_tracks(
 __all__ = [
     "ARCHIVE_COMMIT", "ARCHIVE_SHA256", "ARCHIVE_URL", "KNOWN_TRACKS", "PAPER_TRACKS",
     "PAPER_TRACK_MANIFEST", "cache_dir", "clear_track_cache", "download_tracks",
-    "is_track_path", "list_tracks", "load_track", "names_track", "require_tracks", "tracks_cache_dir", "unavailable_message",
+    "is_track_path", "list_tracks", "load_track", "names_track", "require_tracks", "resolve_track", "tracks_cache_dir",
+    "unavailable_message",
 ]
