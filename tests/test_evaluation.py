@@ -118,3 +118,72 @@ def test_episode_export_gif_and_figure(tmp_path):
     fig_path = tmp_path / "fig.png"
     trajectory_figure(ep["track"], ep["ego"], ep["opponent"], fig_path, title="test")
     assert fig_path.stat().st_size > 1000
+
+
+class Grumpy:
+    """An ego that fails mid-run with a two-line message."""
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, obs):
+        raise ValueError("wheel odometry lost\nsee the driver log for details")
+
+
+def test_failed_chunks_report_the_first_line_of_the_real_error():
+    import re
+
+    from f1tenth_h2h.errors import EvaluationError
+
+    with pytest.raises(EvaluationError, match=re.escape("First error: ValueError: wheel odometry lost.")) as info:
+        evaluate(Grumpy, scenarios(2), workers=1, progress=False)
+    assert "driver log" not in str(info.value)
+
+
+def test_unbuildable_agents_fail_before_any_chunk_runs(capsys):
+    from f1tenth_h2h.errors import AgentError
+
+    with pytest.raises(AgentError, match="unknown agent 'pure_persuit'. Did you mean 'pure_pursuit'"):
+        evaluate("pure_persuit", scenarios(2), workers=2)
+    with pytest.raises(AgentError, match="unknown agent 'no_such_opponent'"):
+        evaluate("pure_pursuit", scenarios(1, opponent="no_such_opponent"), workers=1)
+    with pytest.raises(AgentError, match="unknown agent 'gapfollow'"):
+        evaluate("pure_pursuit", scenarios(1), workers=1, opponent="gapfollow")
+    assert "%|" not in capsys.readouterr().err  # no progress bar was drawn
+
+
+def test_opponent_override_replaces_every_scenarios_opponent():
+    from f1tenth_h2h.evaluation.head_to_head import agent_label
+    from f1tenth_h2h.evaluation.report import AgentSpec
+
+    own = evaluate("pure_pursuit", scenarios(2), workers=1, progress=False)
+    ftg = evaluate("pure_pursuit", scenarios(2), workers=1, progress=False, opponent="follow_the_gap")
+    assert [r["opponent"] for r in ftg.records] == ["follow_the_gap"] * 2 and ftg.opponents == ["follow_the_gap"]
+    assert [r["opponent_progress"] for r in ftg.records] != [r["opponent_progress"] for r in own.records]
+    # opponent_kwargs win over the scenario's speed scale
+    slow = evaluate("pure_pursuit", scenarios(2), workers=1, progress=False, opponent="pure_pursuit",
+                    opponent_kwargs={"speed_scale": 0.1})
+    assert all(s["opponent_mean_speed"] < o["opponent_mean_speed"] for s, o in zip(slow.records, own.records))
+    with pytest.raises(ValueError, match="opponent_kwargs"):
+        evaluate("pure_pursuit", scenarios(1), workers=1, progress=False, opponent_kwargs={"speed_scale": 0.1})
+    assert agent_label(AgentSpec("learned", {"path": "runs/x/policy.ckpt"})) == "policy.ckpt"
+    assert agent_label("pkg.mod:Agent") == "Agent" and agent_label(Grumpy) == "Grumpy"
+
+
+def test_summary_table_has_units_and_names_the_opponent():
+    res = evaluate("pure_pursuit", scenarios(2), workers=1, progress=False)
+    header = res.summary_markdown().splitlines()[0]
+    assert header.startswith("| opponent | scenarios | safety [%] | overtake [%]")
+    assert "mean speed [m/s]" in header and "peak lat. acc. [m/s²]" in header
+    assert res.summary_markdown().splitlines()[2].startswith("| pure_pursuit | 2 |")
+
+
+def test_records_csv_has_the_usual_file_mode(tmp_path):
+    import os
+
+    from f1tenth_h2h.evaluation.metrics import write_csv
+
+    umask = os.umask(0)
+    os.umask(umask)
+    path = write_csv([{"a": 1}], tmp_path / "r.csv")
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask and path.read_text().splitlines() == ["a", "1"]

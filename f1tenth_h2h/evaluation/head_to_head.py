@@ -12,7 +12,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
+
+SUMMARY_COLUMNS = {  # aggregate key -> table header with its unit
+    "episodes": "scenarios", "safety_pct": "safety [%]", "overtake_pct": "overtake [%]",
+    "follow_pct": "follow [%]", "collisions": "collisions", "mean_speed": "mean speed [m/s]",
+    "peak_lat_acc_max": "peak lat. acc. [m/s²]", "opponent_faults": "opponent faults",
+}
 
 
 @dataclass
@@ -26,9 +33,15 @@ class EvaluationResult:
         """Write the per-scenario records as CSV (atomically)."""
         return write_csv(self.records, path)
 
+    @property
+    def opponents(self) -> list[str]:
+        """The opponents the records were driven against, in first-seen order."""
+        return list(dict.fromkeys(str(r.get("opponent", "?")) for r in self.records))
+
     def summary_markdown(self) -> str:
-        cols = ["episodes", "safety_pct", "overtake_pct", "follow_pct", "collisions", "mean_speed", "peak_lat_acc_max"]
-        return markdown_table([self.summary], cols)
+        """The aggregate as a one-row Markdown table, headers with units, the opponent named."""
+        row = {"opponent": ", ".join(self.opponents), **self.summary}
+        return markdown_table([row], ["opponent", *SUMMARY_COLUMNS], headers=SUMMARY_COLUMNS)
 
 
 def make_ego_agents(ego: Any, n: int, track, sim_config, **kwargs) -> list:
@@ -57,17 +70,62 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
                      for i, a in enumerate(agents)])
 
 
+class FixedOpponentPool(OpponentPool):
+    """An `OpponentPool` that drives every scenario with one agent spec instead of the
+    scenario's own opponent, keeping the scenario's line, speed scale, cap and seed."""
+
+    def __init__(self, track, sim_config, opponent: Any, opponent_kwargs: dict | None = None) -> None:
+        super().__init__(track, sim_config)
+        self.opponent = opponent
+        self.opponent_kwargs = dict(opponent_kwargs or {})
+
+    def _build(self, scenario):
+        from f1tenth_h2h.agents import SafeAgent, make_agent
+
+        cfg = self.sim_config
+        context = dict(track=self.track, lidar=cfg.lidar, beam_stride=cfg.beam_stride, control_dt=cfg.control_dt,
+                       line=scenario.r_opp, speed_scale=scenario.alpha_opp, speed_cap=scenario.opponent_speed_cap,
+                       seed=scenario.seed)
+        return SafeAgent(make_agent(self.opponent, **{**context, **self.opponent_kwargs}), role="opponent")
+
+
+def make_opponents(track, sim_config, opponent: Any = None, opponent_kwargs: dict | None = None) -> OpponentPool:
+    """The scenarios' own opponents, or with ``opponent`` that one for every scenario."""
+    if opponent is None:
+        if opponent_kwargs:
+            raise ValueError(f"opponent_kwargs {opponent_kwargs!r} given without an opponent")
+        return OpponentPool(track, sim_config)
+    return FixedOpponentPool(track, sim_config, opponent, opponent_kwargs)
+
+
+def agent_label(agent: Any) -> str:
+    """A short name for an agent spec, for progress bars and tables: ``"policy.ckpt"``,
+    ``"MyAgent"``, ``"follow_the_gap"``."""
+    from f1tenth_h2h.agents.base import agent_name
+
+    path = getattr(agent, "kwargs", {}).get("path") if hasattr(agent, "fingerprint") else None
+    if isinstance(path, str):
+        return os.path.basename(path)
+    name = getattr(agent, "agent", agent)  # an AgentSpec's agent string
+    if isinstance(name, str):
+        return name.rpartition(":")[2] or name
+    if isinstance(name, type):
+        return name.__name__
+    return getattr(name, "__name__", None) or agent_name(name)
+
+
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
-              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None) -> list[dict]:
+              on_step: Callable[[dict, np.ndarray, np.ndarray], None] | None = None,
+              opponent: Any = None, opponent_kwargs: dict | None = None) -> list[dict]:
     """Run scenarios of one track together in a batched simulator; one record each.
 
     ``on_step(obs, actions, active)``, if given, sees every control step before it is
     simulated: the ``(K, 2, ...)`` observations, the ``(K, 2, 2)`` actions about to be
     applied and the ``(K,)`` mask of worlds whose episode is still running (arrays are
     reused between steps: copy what you keep). Demonstration recording uses it.
+    ``opponent`` (with ``opponent_kwargs``) replaces every scenario's opponent.
     """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
-    from f1tenth_h2h.envs.opponents import OpponentPool
     from f1tenth_h2h.sim.simulator import SimConfig
     from f1tenth_h2h.track.lookup import load_track
 
@@ -75,7 +133,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     track = load_track(scenarios[0].track)
     k = len(scenarios)
     worlds = HeadToHeadWorlds(track, k, sim_config=cfg)
-    opponents = OpponentPool(track, cfg)
+    opponents = make_opponents(track, cfg, opponent, opponent_kwargs)
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
@@ -96,6 +154,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
+            if opponent is not None:
+                records[i]["opponent"] = agent_label(opponent)
             done[i] = True
     return records
 
@@ -115,6 +175,9 @@ def evaluate(
     progress: bool = True,
     sim_config=None,
     ego_kwargs: dict | None = None,
+    opponent: Any = None,
+    opponent_kwargs: dict | None = None,
+    desc: str | None = None,
 ) -> EvaluationResult:
     """Evaluate an ego agent head-to-head over scenarios.
 
@@ -132,6 +195,11 @@ def evaluate(
         progress: show a progress bar.
         sim_config: simulator options (default: 40 Hz, full 1440-beam scans).
         ego_kwargs: extra constructor arguments for the ego agent.
+        opponent: an agent spec that replaces every scenario's opponent (its reference
+            line, speed scale ``alpha_opp``, cap and seed still come from the scenario);
+            None = each scenario's own ``opponent``.
+        opponent_kwargs: extra constructor arguments for ``opponent``.
+        desc: the progress bar's label (default ``"evaluate <agent>/<track>"``).
 
     Returns:
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
@@ -139,6 +207,7 @@ def evaluate(
         (safety %, overtake %, follow %, mean speed, peak lateral acceleration).
 
     Raises:
+        AgentError: before anything runs, if the ego or an opponent cannot be built.
         EvaluationError: after every chunk has run, if any raised; it names the failed
             scenarios and carries the others' records as ``.result``.
     """
@@ -150,6 +219,7 @@ def evaluate(
     if not scenarios:
         raise ValueError("no scenarios to evaluate")
     runner = make_backend(backend, workers)
+    check_agents_build(ego, scenarios, sim_config, ego_kwargs, opponent, opponent_kwargs)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
     for i, sc in enumerate(scenarios):
@@ -159,15 +229,18 @@ def evaluate(
     records: list[dict | None] = [None] * len(scenarios)
     errors: list[tuple[list[str], str]] = []
     first_error: BaseException | None = None
-    bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
-    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs) for idx in chunks]
+    where = next(iter(by_track)) if len(by_track) == 1 else f"{len(by_track)} tracks"
+    bar = tqdm(total=len(scenarios), desc=desc or f"evaluate {agent_label(ego)}/{where}", unit="scenario",
+               disable=not progress)
+    args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, opponent, opponent_kwargs)
+            for idx in chunks]
     for out in runner.map(run_chunk, args):
         idx = chunks[out.index]
         if out.error is None:
             for i, rec in zip(idx, out.result):
                 records[i] = rec
         else:
-            errors.append(([_scenario_id(scenarios[i], i) for i in idx], out.traceback or repr(out.error)))
+            errors.append(([_scenario_id(scenarios[i], i) for i in idx], out.traceback or first_line(out.error)))
             first_error = first_error or out.error
         bar.update(len(idx))
     bar.close()
@@ -175,15 +248,39 @@ def evaluate(
     result = EvaluationResult(done, aggregate(done))
     if errors:
         failed = [_scenario_id(sc, i) for i, sc in enumerate(scenarios) if records[i] is None]
-        last_line = (errors[0][1].strip().splitlines() or ["?"])[-1]
         raise EvaluationError(
             f"{len(errors)} of {len(chunks)} chunks raised on backend {runner.name!r}; "
             f"{len(failed)} of {len(scenarios)} scenarios have no record "
-            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}). First error: {last_line}. "
+            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}). First error: {first_line(first_error)}. "
             "The finished scenarios' records are in the exception's .result.",
             result, failed, errors,
         ) from first_error
     return result
+
+
+def check_agents_build(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
+                       opponent: Any = None, opponent_kwargs: dict | None = None) -> None:
+    """Build the ego and each distinct opponent once on the first scenario's track, so a
+    bad spec, a missing policy file or a failing constructor stops the run before it starts
+    (and before a worker process reports it chunk by chunk)."""
+    from f1tenth_h2h.sim.simulator import SimConfig
+    from f1tenth_h2h.track.lookup import load_track
+
+    cfg = sim_config or SimConfig()
+    track = load_track(scenarios[0].track)
+    make_ego_agents(ego, 1, track, cfg, **(ego_kwargs or {}))
+    pool = make_opponents(track, cfg, opponent, opponent_kwargs)
+    firsts = {sc.opponent: sc for sc in reversed(scenarios)} if opponent is None else {None: scenarios[0]}
+    for sc in firsts.values():
+        pool._build(sc)
+
+
+def first_line(err: BaseException | None) -> str:
+    """``"Type: first line of the message"``: what a one-paragraph error report needs."""
+    if err is None:
+        return "?"
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
 
 
 def _scenario_id(scenario, index: int) -> str:

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -42,30 +41,28 @@ def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 def write_csv(records: Iterable[dict[str, Any]], path: str | os.PathLike) -> Path:
     """Write records (one dict per row, union of keys as columns) atomically."""
+    from f1tenth_h2h.atomic import atomic_write
+
     records = list(records)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     columns: list[str] = []
     for r in records:
         columns += [k for k in r if k not in columns]
-    fd, tmp = tempfile.mkstemp(suffix=".csv", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=columns)
-            writer.writeheader()
-            writer.writerows(records)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+
+    def write(f) -> None:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(records)
+
+    return atomic_write(path, write, mode="w")
 
 
-def markdown_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], floatfmt: str = ".1f") -> str:
-    """A Markdown table of the given columns."""
+def markdown_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], floatfmt: str = ".1f",
+                   headers: Mapping[str, str] | None = None) -> str:
+    """A Markdown table of the given columns; ``headers`` renames columns (e.g. to add units)."""
     def fmt(v: Any) -> str:
         return format(v, floatfmt) if isinstance(v, float) else str(v)
 
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    names = [(headers or {}).get(c, c) for c in columns]
+    lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines)

@@ -57,6 +57,8 @@ TABLE_TITLES = {
     "ablation": "Ablation of the BC policy on one track (paper Table IV)",
 }
 AGGREGATE_ROW = "all novel tracks"
+POLICY_SUFFIXES = (".ckpt", ".pt", ".onnx", ".zip")
+"""File name endings that `AgentSpec.from_text` reads as a policy for the ``learned`` agent."""
 _HASHED_FILE_LIMIT = 2 << 30  # larger files are fingerprinted by size and mtime only
 
 
@@ -105,6 +107,20 @@ class AgentSpec:
                 raise AgentError(f"agent spec {dict(spec)!r}: unknown keys {sorted(extra)}")
             return cls(spec["agent"], spec.get("kwargs", {}), tuple(spec.get("imports", ())))
         raise AgentError(f"cannot make an AgentSpec from {spec!r}: give a name, (name, kwargs) or an AgentSpec")
+
+    @classmethod
+    def from_text(cls, text: str, kwargs: Mapping[str, Any] | None = None) -> "AgentSpec":
+        """From a command-line word: a policy file (``.ckpt``, ``.pt``, ``.onnx``, ``.zip`` or any
+        existing file) drives the ``learned`` agent on that file; anything else is an agent name
+        or ``"module:Class"``. ``kwargs`` are constructor arguments (``--ego-arg k=v``)."""
+        if not isinstance(text, str) or not text:
+            raise AgentError(f"agent: expected a name, 'module:Class' or a policy file, got {text!r}")
+        kwargs = dict(kwargs or {})
+        if text.lower().endswith(POLICY_SUFFIXES) or (":" not in text and os.path.isfile(text)):
+            if "path" in kwargs:
+                raise AgentError(f"agent {text!r} is a policy file, so it sets path; drop path={kwargs['path']!r}")
+            return cls("learned", {"path": text, **kwargs})
+        return cls(text, kwargs)
 
     def __call__(self, **context: Any) -> Any:
         """Build the agent (`make_agent` calls a spec like a factory, with the env's context)."""
@@ -232,7 +248,8 @@ class _Run:
                     todo.append((label, track, spec, key, path))
                 else:
                     out[label, track] = doc
-        bar = tqdm(total=len(todo), desc="timed trials", unit="lap", disable=not self.progress or not todo)
+        names = "/".join(dict.fromkeys(label for label, *_ in todo))
+        bar = tqdm(total=len(todo), desc=f"timed trials {names}", unit="lap", disable=not self.progress or not todo)
 
         def finish(item, result, seconds):
             label, track, spec, key, path = item
@@ -272,7 +289,8 @@ class _Run:
             start = time.perf_counter()
             extra = {} if self.backend is None else {"backend": self.backend}  # records are the same on all
             res = evaluate(spec, scenarios, workers=self.workers, batch_size=self.batch_size,
-                           progress=self.progress, sim_config=self.sim_config, **extra)
+                           progress=self.progress, sim_config=self.sim_config,
+                           desc=f"{'unseen' if kind == 'ftg' else 'evaluate'} {label}/{track}", **extra)
             doc = self.cells.save(path, key, {"records": res.records, "seconds": time.perf_counter() - start,
                                               "source": source})
         doc["summary"] = aggregate(doc["records"])
@@ -658,7 +676,8 @@ def overtake_gif(agent: Any, scenarios: Sequence, out: str | os.PathLike, *, max
 
 
 # ----------------------------------------------------------------------------- results.md
-def _describe(table: Table) -> str:
+def describe_table(table: Table) -> str:
+    """One sentence on how a table was made: scenario counts, subset, cache use, wall time, version."""
     m = table.meta
     counts = m.get("scenarios", {})
     if table.name == "timed_trials":
@@ -693,7 +712,7 @@ def write_report(out_dir: str | os.PathLike, tables: Mapping[str, Table] | Seque
     if notes:
         lines += [notes, ""]
     for t in tables:
-        lines += [f"## {t.title}", "", _describe(t), "", t.markdown, "",
+        lines += [f"## {t.title}", "", describe_table(t), "", t.markdown, "",
                   f"Files: [{t.name}.csv]({t.name}.csv), [{t.name}.json]({t.name}.json).", ""]
     if figures:
         lines += ["## Figures", ""]
