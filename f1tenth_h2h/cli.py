@@ -43,7 +43,7 @@ def _tracks_show(args: argparse.Namespace) -> int:
 
         from f1tenth_h2h.envs.rendering import Renderer
 
-        Image.fromarray(Renderer(track).draw(_start_state(track))).save(args.png)
+        Image.fromarray(Renderer(track, camera="full", hud=False).draw(_start_state(track))).save(args.png)
         print(f"wrote {args.png}")
     return 0
 

@@ -67,8 +67,16 @@ def test_human_mode_opens_no_window_before_a_frame(track, monkeypatch):
     env = H2HParallelEnv(track, [scenario()], render_mode="human", beam_stride=8)
     env.reset(seed=0)
     assert env._renderer is None  # nothing drawn yet, so no window either
-    env.step({"ego": np.array([0.0, 1.0]), "opponent": np.array([0.0, 1.0])})
+    # the Agg backend cannot show a window: the env says so, once
+    no_window = "(?i)render_mode='human': matplotlib's backend is the non-interactive 'agg'.*no window can open"
+    with pytest.warns(RuntimeWarning, match=no_window):
+        env.step({"ego": np.array([0.0, 1.0]), "opponent": np.array([0.0, 1.0])})
     assert env._renderer is not None and env._renderer._figure is not None
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.step({"ego": np.array([0.0, 1.0]), "opponent": np.array([0.0, 1.0])})
     env.close()
 
 

@@ -6,6 +6,7 @@ import importlib
 import json
 import pickle
 
+import numpy as np
 import pytest
 
 from f1tenth_h2h.errors import AgentError
@@ -147,6 +148,25 @@ def test_training_curves_skip_missing_files(tmp_path):
     with pytest.warns(UserWarning, match="no training curve"), pytest.warns(UserWarning, match="none.csv"):
         assert plot_training_curves({"x": tmp_path / "none.csv"}, {}, tmp_path / "none.png") is None
     assert not (tmp_path / "none.png").exists()
+
+
+def test_training_curves_mark_single_points_and_leave_out_empty_panels(tmp_path):
+    from PIL import Image
+
+    from f1tenth_h2h.evaluation.report import read_curve, training_curves_figure
+
+    ppo = tmp_path / "ppo.csv"  # the smoke preset: one PPO iteration, no BC curve
+    ppo.write_text("iteration,safety_pct,overtake_pct\n0,80,60\n")
+    fig = training_curves_figure({}, {"PPO": read_curve(ppo)})
+    assert len(fig.axes) == 1 and fig.axes[0].get_title() == "(a) PPO fine-tuning"
+    assert all(line.get_marker() == "o" or line.get_marker() == "s" for line in fig.axes[0].get_lines())
+    one = plot_training_curves({}, {"PPO": ppo}, tmp_path / "one.png")
+    with Image.open(one) as img:
+        assert img.size[0] < 1.6 * img.size[1]  # one panel, not a blank one beside it
+    long = {"iteration": np.arange(100.0), "safety_pct": np.full(100, 50.0), "overtake_pct": np.full(100, 40.0)}
+    both = training_curves_figure({"GRU": {"epoch": np.arange(1.0, 4.0), "train_loss": np.array([0.5, 0.2, 0.1])}},
+                                  {"PPO": long})
+    assert len(both.axes) == 2 and both.axes[1].get_lines()[0].get_marker() in (None, "None", "")
 
 
 def test_overtake_gif_and_trajectory_figure(tmp_path):

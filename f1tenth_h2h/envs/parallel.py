@@ -71,6 +71,7 @@ class H2HParallelEnv(ParallelEnv):
     | sim_config | SimConfig | None | rates, tyre model, LiDAR options (overrides beam_stride) |
     | reward | RewardConfig | None | reward coefficients |
     | render_mode | str | None | ``"rgb_array"`` or ``"human"`` |
+    | render_options | dict | None | `Renderer` options: ``camera`` (``"chase"``, a 15 m window around the ego with the map as an inset, or ``"full"``), ``view`` (m), ``rotate``, ``inset``, ``hud``, ``width`` |
 
     ## Version History
     * v0: initial release.
@@ -89,6 +90,7 @@ class H2HParallelEnv(ParallelEnv):
         reward: RewardConfig | None = None,
         params=None,
         render_mode: str | None = None,
+        render_options: dict | None = None,
     ) -> None:
         from f1tenth_h2h.track.lookup import load_track
 
@@ -101,6 +103,8 @@ class H2HParallelEnv(ParallelEnv):
         self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward)
         self.view = view
         self.render_mode = render_mode
+        self.render_options = dict(render_options or {})
+        self._outcome: str | None = None
         self.source = ScenarioSource(self.track, scenarios)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
@@ -128,6 +132,7 @@ class H2HParallelEnv(ParallelEnv):
         self.agents = list(AGENTS)
         if self._renderer is not None:
             self._renderer.reset()
+        self._outcome = None
         info = {"scenario": scenario.to_dict() if hasattr(scenario, "to_dict") else scenario}
         return self._observe(obs), {a: dict(info) for a in self.agents}
 
@@ -153,6 +158,7 @@ class H2HParallelEnv(ParallelEnv):
         if outcomes[0] is not None:
             infos = {a: dict(outcomes[0]) for a in AGENTS}
             self.agents = []
+            self._outcome = outcomes[0]["outcome"]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
@@ -174,11 +180,12 @@ class H2HParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        if self._renderer is None:
-            from f1tenth_h2h.envs.rendering import Renderer
+        from f1tenth_h2h.envs.rendering import Renderer, hud_from_worlds
 
-            self._renderer = Renderer(self.track, mode=self.render_mode)
-        return self._renderer.draw(self.worlds.sim.state[0], self.worlds.sim.scan()[0], self.worlds.config)
+        if self._renderer is None:
+            self._renderer = Renderer(self.track, mode=self.render_mode, **self.render_options)
+        hud = hud_from_worlds(self.worlds, 0, outcome=self._outcome)
+        return self._renderer.draw(self.worlds.sim.state[0], self.worlds.sim.scan()[0], self.worlds.config, hud=hud)
 
     def close(self) -> None:
         if self._renderer is not None:

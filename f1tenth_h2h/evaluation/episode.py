@@ -8,8 +8,11 @@ import numpy as np
 
 
 def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 2, sim_config=None,
-                ego_kwargs: dict | None = None) -> dict[str, Any]:
+                ego_kwargs: dict | None = None, render_options: dict | None = None) -> dict[str, Any]:
     """Drive ``ego`` against the scenario's opponent once.
+
+    With ``render=True`` every ``frame_every``-th step is drawn (`Renderer` options in
+    ``render_options``; default the chase camera with the HUD and a map inset).
 
     Returns:
         ``outcome`` (the final info dict), ``ego`` and ``opponent`` ``(T, 7)``
@@ -19,7 +22,8 @@ def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 
     from f1tenth_h2h.envs.opponents import OpponentPool
     from f1tenth_h2h.envs.parallel import H2HParallelEnv
 
-    env = H2HParallelEnv(track=scenario.track, sim_config=sim_config, render_mode="rgb_array" if render else None)
+    env = H2HParallelEnv(track=scenario.track, sim_config=sim_config, render_mode="rgb_array" if render else None,
+                         render_options=render_options)
     cfg = env.worlds.config
     agent = make_agent(ego, track=env.track, lidar=cfg.lidar, beam_stride=cfg.beam_stride,
                        control_dt=cfg.control_dt, line="center", **(ego_kwargs or {}))
