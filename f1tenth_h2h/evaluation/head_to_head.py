@@ -102,16 +102,18 @@ def agent_label(agent: Any) -> str:
     """A short name for an agent spec, for progress bars and tables: ``"policy.ckpt"``,
     ``"MyAgent"``, ``"follow_the_gap"``."""
     from f1tenth_h2h.agents.base import agent_name
+    from f1tenth_h2h.evaluation.report import AgentSpec
 
-    path = getattr(agent, "kwargs", {}).get("path") if hasattr(agent, "fingerprint") else None
-    if isinstance(path, str):
-        return os.path.basename(path)
-    name = getattr(agent, "agent", agent)  # an AgentSpec's agent string
-    if isinstance(name, str):
-        return name.rpartition(":")[2] or name
-    if isinstance(name, type):
-        return name.__name__
-    return getattr(name, "__name__", None) or agent_name(name)
+    if isinstance(agent, AgentSpec):
+        path = agent.kwargs.get("path")
+        if isinstance(path, str):
+            return os.path.basename(path)
+        agent = agent.agent
+    if isinstance(agent, str):
+        return agent.rpartition(":")[2] or agent
+    if isinstance(agent, type) or callable(agent) and not hasattr(agent, "act"):
+        return getattr(agent, "__name__", None) or repr(agent)
+    return agent_name(agent)
 
 
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
