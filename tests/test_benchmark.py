@@ -11,15 +11,7 @@ from f1tenth_h2h.evaluation.benchmark import BASELINE_PAPER_KEYS, BASELINES, ben
 FAST = dict(tracks=["procedural:3"], unseen_tracks=["procedural:3"], limit=2, workers=1, progress=False)
 
 
-class Crawler:
-    def __init__(self, speed: float = 2.0):
-        self.speed = speed
-
-    def reset(self, seed=None):
-        pass
-
-    def act(self, obs):
-        return (0.0, self.speed)
+CRAWLER = "test_cli:Crawler"  # a plugin-style agent class from the CLI tests
 
 
 def _sim():
@@ -30,7 +22,7 @@ def _sim():
 
 def test_agent_beside_baselines_which_are_cached(tmp_path):
     base = {"Pure Pursuit": "pure_pursuit"}
-    tables = benchmark(f"{__name__}:Crawler", tmp_path, baselines=base, sim_config=_sim(), paper="ppo", **FAST)
+    tables = benchmark(CRAWLER, tmp_path, baselines=base, sim_config=_sim(), paper="ppo", **FAST)
     assert [r["agent"] for r in tables["timed_trials"].rows] == ["Crawler", "Pure Pursuit"]
     unseen = tables["unseen_opponent"].rows
     assert [r["paper_safety_pct"] for r in unseen if r["track"] == "all novel tracks"] == [91.7, ""]
