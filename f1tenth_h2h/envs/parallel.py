@@ -100,6 +100,7 @@ class H2HParallelEnv(ParallelEnv):
     ``infos`` of every step hold ``progress``, ``opponent_progress``, ``gap`` (m, ego ahead)
     and ``time``; the final ones the outcome and ``is_success`` (an overtake).
     `state_space` is the space of `state`.
+    | render_options | dict | None | `Renderer` options: ``camera`` (``"chase"``, a 15 m window around the ego with the map as an inset, or ``"full"``), ``view`` (m), ``rotate``, ``inset``, ``hud``, ``width`` |
 
     ## Version History
     * v0: initial release.
@@ -121,6 +122,7 @@ class H2HParallelEnv(ParallelEnv):
         duration: float | None = None,
         normalize_actions: bool = False,
         v_max: float | None = None,
+        render_options: dict | None = None,
     ) -> None:
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
@@ -131,6 +133,8 @@ class H2HParallelEnv(ParallelEnv):
         self.worlds = HeadToHeadWorlds(self.track, 1, sim_config=cfg, params=params, reward=reward, duration=duration)
         self.view = view
         self.render_mode = render_mode
+        self.render_options = dict(render_options or {})
+        self._outcome: str | None = None
         self.source = ScenarioSource(self.track, scenarios)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
@@ -165,6 +169,7 @@ class H2HParallelEnv(ParallelEnv):
         self.agents = list(AGENTS)
         if self._renderer is not None:
             self._renderer.reset()
+        self._outcome = None
         info = {"scenario": scenario.to_dict() if hasattr(scenario, "to_dict") else scenario,
                 **self.worlds.step_infos()[0]}
         return self._observe(obs), {a: dict(info) for a in self.agents}
@@ -193,6 +198,7 @@ class H2HParallelEnv(ParallelEnv):
         if outcomes[0] is not None:
             infos = {a: final_info(outcomes[0]) for a in AGENTS}
             self.agents = []
+            self._outcome = outcomes[0]["outcome"]
         else:
             step_info = self.worlds.step_infos()[0]
             infos = {a: dict(step_info) for a in AGENTS}
@@ -217,11 +223,12 @@ class H2HParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        if self._renderer is None:
-            from f1tenth_h2h.envs.rendering import Renderer
+        from f1tenth_h2h.envs.rendering import Renderer, hud_from_worlds
 
-            self._renderer = Renderer(self.track, mode=self.render_mode)
-        return self._renderer.draw(self.worlds.sim.state[0], self.worlds.sim.scan()[0], self.worlds.config)
+        if self._renderer is None:
+            self._renderer = Renderer(self.track, mode=self.render_mode, **self.render_options)
+        hud = hud_from_worlds(self.worlds, 0, outcome=self._outcome)
+        return self._renderer.draw(self.worlds.sim.state[0], self.worlds.sim.scan()[0], self.worlds.config, hud=hud)
 
     def close(self) -> None:
         if self._renderer is not None:

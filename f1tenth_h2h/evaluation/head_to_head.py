@@ -19,6 +19,11 @@ from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
 STUCK_FACTOR = 2.0
 """The process backend kills a worker whose opponent call has run this many times the
 step timeout, plus one second (a merely slow call ends its episode in the worker)."""
+SUMMARY_COLUMNS = {  # aggregate key -> table header with its unit
+    "episodes": "scenarios", "safety_pct": "safety [%]", "overtake_pct": "overtake [%]",
+    "follow_pct": "follow [%]", "collisions": "collisions", "mean_speed": "mean speed [m/s]",
+    "peak_lat_acc_max": "peak lat. acc. [m/s²]", "opponent_faults": "opponent faults",
+}
 
 
 @dataclass
@@ -32,9 +37,15 @@ class EvaluationResult:
         """Write the per-scenario records as CSV (atomically)."""
         return write_csv(self.records, path)
 
+    @property
+    def opponents(self) -> list[str]:
+        """The opponents the records were driven against, in first-seen order."""
+        return list(dict.fromkeys(str(r.get("opponent", "?")) for r in self.records))
+
     def summary_markdown(self) -> str:
-        cols = ["episodes", "safety_pct", "overtake_pct", "follow_pct", "collisions", "mean_speed", "peak_lat_acc_max"]
-        return markdown_table([self.summary], cols)
+        """The aggregate as a one-row Markdown table, headers with units, the opponent named."""
+        row = {"opponent": ", ".join(self.opponents), **self.summary}
+        return markdown_table([row], ["opponent", *SUMMARY_COLUMNS], headers=SUMMARY_COLUMNS)
 
 
 def make_ego_agents(ego: Any, n: int, track, sim_config, **kwargs) -> list:
@@ -61,6 +72,24 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
         return act_batch(agents[0], obs)
     return np.stack([validate_action(a.act({k: v[i] for k, v in obs.items()}), source="ego agent")
                      for i, a in enumerate(agents)])
+
+
+def agent_label(agent: Any) -> str:
+    """A short name for an agent spec, for progress bars and tables: ``"policy.ckpt"``,
+    ``"MyAgent"``, ``"follow_the_gap"``."""
+    from f1tenth_h2h.agents.base import agent_name
+    from f1tenth_h2h.evaluation.report import AgentSpec
+
+    if isinstance(agent, AgentSpec):
+        path = agent.kwargs.get("path")
+        if isinstance(path, str):
+            return os.path.basename(path)
+        agent = agent.agent
+    if isinstance(agent, str):
+        return agent.rpartition(":")[2] or agent
+    if isinstance(agent, type) or callable(agent) and not hasattr(agent, "act"):
+        return getattr(agent, "__name__", None) or repr(agent)
+    return agent_name(agent)
 
 
 def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
@@ -152,6 +181,7 @@ def evaluate(
     opponent_step_timeout: float | None = DEFAULT_STEP_TIMEOUT,
     opponent: Any = None,
     opponent_kwargs: dict | None = None,
+    desc: str | None = None,
 ) -> EvaluationResult:
     """Evaluate an ego agent head-to-head over scenarios.
 
@@ -179,6 +209,7 @@ def evaluate(
             not declare ``speed_scale`` (``speed_cap``) cannot honour α_opp (the cap):
             that is warned about once (`ScenarioParameterWarning`).
         opponent_kwargs: extra constructor arguments for the opponent.
+        desc: the progress bar's label (default ``"evaluate <agent>/<track>"``).
 
     Returns:
         per-scenario records (outcome, gap, progress, mean speed, peak lateral
@@ -186,6 +217,7 @@ def evaluate(
         (safety %, overtake %, follow %, mean speed, peak lateral acceleration).
 
     Raises:
+        AgentError: before anything runs, if the ego or an opponent cannot be built.
         EvaluationError: after every chunk has run, if any raised; it names the failed
             scenarios and carries the others' records as ``.result``.
     """
@@ -200,6 +232,7 @@ def evaluate(
     runner = make_backend(backend, workers)
     if isinstance(runner, ProcessBackend) and runner.stuck_after is None and timeout is not None:
         runner = ProcessBackend(runner.workers, stuck_after=STUCK_FACTOR * timeout + 1.0)
+    check_agents_build(ego, scenarios, sim_config, ego_kwargs, opponent, opponent_kwargs)
     chunks: list[list[int]] = []
     by_track: dict[str, list[int]] = {}
     for i, sc in enumerate(scenarios):
@@ -209,7 +242,9 @@ def evaluate(
     records: list[dict | None] = [None] * len(scenarios)
     errors: list[tuple[list[str], str]] = []
     first_error: BaseException | None = None
-    bar = tqdm(total=len(scenarios), desc="evaluate", unit="scenario", disable=not progress)
+    where = next(iter(by_track)) if len(by_track) == 1 else f"{len(by_track)} tracks"
+    bar = tqdm(total=len(scenarios), desc=desc or f"evaluate {agent_label(ego)}/{where}", unit="scenario",
+               disable=not progress)
     args = [(ego, [scenarios[i] for i in idx], sim_config, ego_kwargs, None, None, timeout, opponent, opponent_kwargs)
             for idx in chunks]
     for out in runner.map(run_chunk, args):
@@ -220,7 +255,7 @@ def evaluate(
             for i, rec in zip(idx, out.result):
                 records[i] = rec
         else:
-            errors.append(([_scenario_id(scenarios[i], i) for i in idx], out.traceback or repr(out.error)))
+            errors.append(([_scenario_id(scenarios[i], i) for i in idx], out.traceback or first_line(out.error)))
             first_error = first_error or out.error
         bar.update(len(idx))
     bar.close()
@@ -228,11 +263,10 @@ def evaluate(
     result = EvaluationResult(done, aggregate(done))
     if errors:
         failed = [_scenario_id(sc, i) for i, sc in enumerate(scenarios) if records[i] is None]
-        last_line = (errors[0][1].strip().splitlines() or ["?"])[-1]
         raise EvaluationError(
             f"{len(errors)} of {len(chunks)} chunks raised on backend {runner.name!r}; "
             f"{len(failed)} of {len(scenarios)} scenarios have no record "
-            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}). First error: {last_line}. "
+            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}). First error: {first_line(first_error)}. "
             "The finished scenarios' records are in the exception's .result.",
             result, failed, errors,
         ) from first_error
@@ -257,6 +291,29 @@ def _checked(scenarios: Sequence) -> list:
         except F1TenthH2HError:  # that track's chunks fail and are reported; the others keep their records
             pass
     return check_scenarios(scenarios if hasattr(scenarios, "check_track_lengths") else items, lengths)
+def check_agents_build(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict | None = None,
+                       opponent: Any = None, opponent_kwargs: dict | None = None) -> None:
+    """Build the ego (and an ``opponent`` override) once on the first scenario's track, so a
+    bad spec, a missing policy file or a failing constructor stops the run before it starts
+    (and before a worker process reports it chunk by chunk)."""
+    from f1tenth_h2h.sim.simulator import SimConfig
+    from f1tenth_h2h.track.lookup import load_track
+
+    from f1tenth_h2h.envs.opponents import OpponentPool
+
+    cfg = sim_config or SimConfig()
+    track = load_track(scenarios[0].track)
+    make_ego_agents(ego, 1, track, cfg, **(ego_kwargs or {}))
+    if opponent is not None:  # the scenarios' own opponents fault only their own episodes (UnbuiltOpponent)
+        OpponentPool(track, cfg, opponent, opponent_kwargs)._build(scenarios[0])
+
+
+def first_line(err: BaseException | None) -> str:
+    """``"Type: first line of the message"``: what a one-paragraph error report needs."""
+    if err is None:
+        return "?"
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
 
 
 def _scenario_id(scenario, index: int) -> str:
