@@ -36,9 +36,18 @@ def exit_with_parent(parent_pid: int, interval: float = PARENT_POLL_SECONDS) -> 
 
 
 def share_cores(threads: int, parent_pid: int | None = None) -> None:
-    """Worker initializer: exit with the parent, and limit numba to this worker's share of the cores."""
+    """Worker initializer: exit with the parent, and limit numba and torch to this worker's share of the cores.
+
+    Without the torch limit every worker's OpenMP pool spans all cores: 2 workers on 2 cores
+    ran a learned policy's 720-scenario grid in 115 s instead of seconds (spinning threads).
+    """
     if parent_pid is not None:
         exit_with_parent(parent_pid)
+    os.environ["OMP_NUM_THREADS"] = str(max(1, threads))  # before torch is imported in this worker
+    import sys
+
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(max(1, threads))
     import numba
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))

@@ -28,7 +28,7 @@ _REGISTRY: dict[str, Callable[..., Any] | str] = {
     "lattice": "f1tenth_h2h.agents.lattice:LatticePlanner",
     "follow_the_gap": "f1tenth_h2h.agents.follow_the_gap:FollowTheGap",
     "learned": "f1tenth_h2h.agents.learned:LearnedAgent",
-    "lattice": "f1tenth_h2h.agents.lattice:LatticePlanner",
+    "end2race": "f1tenth_h2h.agents.end2race:End2RaceAgent",
 }
 
 

@@ -1,0 +1,59 @@
+"""The End2Race racer the recipe trained, shipped with the package: a strong learned agent, no training needed.
+
+``make_agent("end2race")`` drives with the weights in ``f1tenth_h2h/policies/weights/``
+(`WEIGHTS`): the final policy of ``python recipes/end2race.py --preset quick`` (the exact
+command, seed and its measured tables are in the model card, `MODEL_CARD`). It reads
+only the LiDAR scan and its own speed, so it races as ego or as opponent on any track:
+a learned opponent for benchmarking third-party agents out of the box. Needs torch
+(``pip install -e ".[train]"``).
+"""
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from f1tenth_h2h.errors import AgentError
+
+WEIGHTS_DIR = Path(str(files("f1tenth_h2h.policies") / "weights"))
+WEIGHTS = WEIGHTS_DIR / "end2race_quick.ckpt"
+"""The shipped End2Race checkpoint (an End2Race ``.ckpt``, loaded with ``weights_only=True``)."""
+MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
+"""How the shipped weights were made (command, seed, versions) and what they score."""
+
+
+def End2RaceAgent(*, device: str = "cpu", speed_scale: float = 1.0, **_: Any) -> Any:
+    """The shipped End2Race policy as a batched `LearnedAgent`.
+
+    Args:
+        device: torch device.
+        speed_scale: multiplies the policy's speed command, so as an opponent it drives
+            at the scenario's ``α_opp`` of its own pace, as every grid opponent does
+            (1 = as trained). The env passes the scenario's value.
+    """
+    import numpy as np
+
+    from f1tenth_h2h.agents.learned import LearnedAgent
+
+    if not WEIGHTS.is_file():
+        raise AgentError(f"the shipped End2Race weights are missing ({WEIGHTS}); reinstall f1tenth_h2h, or "
+                         "train your own with `python recipes/end2race.py` and use "
+                         "make_agent('learned', path='runs/end2race_quick/ppo/gru/policy.ckpt')")
+    if isinstance(speed_scale, bool) or not (isinstance(speed_scale, (int, float)) and 0.0 < speed_scale <= 1.5):
+        raise AgentError(f"end2race speed_scale must be in (0, 1.5], got {speed_scale!r}")
+
+    class _End2Race(LearnedAgent):
+        name = "end2race"
+
+        def act_batch(self, obs: dict) -> np.ndarray:
+            out = np.array(super().act_batch(obs), dtype=np.float64)
+            out[:, 1] *= speed_scale
+            return out
+
+        def act(self, obs: dict) -> np.ndarray:
+            return self.act_batch({key: np.asarray(value)[None] for key, value in obs.items()})[0]
+
+    agent = _End2Race(WEIGHTS, device=device)
+    agent.name = "end2race"
+    agent.speed_scale = float(speed_scale)
+    return agent
