@@ -22,8 +22,10 @@ BASELINES: dict[str, str] = {
     "Expert (lattice)": "lattice",
     "Pure Pursuit": "pure_pursuit",
     "Follow-the-Gap": "follow_the_gap",
+    "End2Race (shipped)": "end2race",
 }
-"""Table label -> built-in agent of the shipped baselines. A new built-in agent is one more entry."""
+"""Table label -> built-in agent of the shipped baselines (``end2race``: the learned racer the
+quick preset made, see its model card). A new built-in agent is one more entry."""
 
 BASELINE_PAPER_KEYS: dict[str, str] = {"Expert (lattice)": "expert"}
 """Baseline label -> the paper's method whose published numbers sit beside its rows."""
