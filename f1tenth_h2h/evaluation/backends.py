@@ -157,17 +157,21 @@ class _Worker:
         index, self.task = self.task, None
         try:
             _, result, error, text = self.conn.recv()
-        except (EOFError, OSError) as err:
-            return ChunkOutcome(index, error=err, traceback=f"worker pid {self.process.pid} died: {err!r}")
+        except (EOFError, OSError) as err:  # the worker died mid-task (a script without a main guard, memory)
+            from f1tenth_h2h.errors import WorkerError
+
+            dead = WorkerError(f"{MAIN_GUARD_HINT} (worker pid {self.process.pid} died: {err!r})")
+            dead.__cause__ = err
+            return ChunkOutcome(index, error=dead, traceback=f"worker pid {self.process.pid} died: {err!r}")
         return ChunkOutcome(index, result, error, text)
 
     def died(self) -> ChunkOutcome:
         index, self.task = self.task, None
         self.process.join(1.0)
         text = f"worker pid {self.process.pid} died with exit code {self.process.exitcode} while running it"
-        if self.process.exitcode == 1:  # a spawned worker that could not import the main script
-            text += f"; {MAIN_GUARD_HINT}"
-        return ChunkOutcome(index, error=RuntimeError(text), traceback=text)
+        from f1tenth_h2h.errors import WorkerError
+
+        return ChunkOutcome(index, error=WorkerError(f"{MAIN_GUARD_HINT} ({text})"), traceback=text)
 
     def kill_stuck(self, limit: float) -> ChunkOutcome:
         index, self.task = self.task, None

@@ -13,7 +13,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT
-from f1tenth_h2h.errors import F1TenthH2HError, ScenarioError
+from f1tenth_h2h.errors import F1TenthH2HError, ScenarioError, WorkerError
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
 
 STUCK_FACTOR = 2.0
@@ -113,7 +113,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     ``opponent`` / ``opponent_kwargs`` replace the scenarios' opponent (`OpponentPool`).
     """
     from f1tenth_h2h.envs.core import HeadToHeadWorlds
-    from f1tenth_h2h.envs.opponents import OpponentPool, spec_label
+    from f1tenth_h2h.envs.opponents import OpponentPool
     from f1tenth_h2h.sim.simulator import SimConfig
     from f1tenth_h2h.track.lookup import load_track
 
@@ -148,7 +148,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
             if opponent is not None:  # the record names the opponent that drove
-                records[i]["opponent"] = spec_label(opponent)
+                records[i]["opponent"] = agent_label(opponent)
             done[i] = True
     return records
 
@@ -261,6 +261,8 @@ def evaluate(
     bar.close()
     done = [r for r in records if r is not None]
     result = EvaluationResult(done, aggregate(done))
+    if errors and not done and isinstance(first_error, WorkerError):
+        raise first_error  # every worker died before it reported: the hint says why, the tracebacks don't
     if errors:
         failed = [_scenario_id(sc, i) for i, sc in enumerate(scenarios) if records[i] is None]
         raise EvaluationError(
