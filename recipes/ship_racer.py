@@ -20,6 +20,14 @@ CHECK_SET, CHECK_LIMIT, CHECK_SEED = "procedural_grid_v1", 24, 0
 """The subset the model card records and the test replays (offline: procedural tracks)."""
 
 
+def _shown(path: Path) -> str:
+    """``path`` as the card shows it: relative to the working directory when inside it."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def check_outcomes(policy: Path) -> list[dict]:
     """The policy's outcome on each scenario of the check subset (scenario id, outcome, gap)."""
     from f1tenth_h2h.evaluation.head_to_head import evaluate
@@ -65,7 +73,7 @@ opponent with no training. Loaded with `torch.load(weights_only=True)`.
 * weights: `end2race_quick.ckpt`, sha256 `{digest}`
 * made by: `{args.command}` (preset `{record['preset']['name']}`, every seed {info.get('seed', 0)}),
   f1tenth_h2h {record.get('package')}, Python {record.get('python')}; stage times: {stages}
-* from: `{policy}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
+* from: `{_shown(policy)}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
   {'iterations' if info.get('stage') == 'ppo' else 'epochs'})
 * training: demonstrations of our teacher (the lattice expert with `keep_pace`, `side_bias`) and
   noise-injected repeats on Austin's 720 scenarios, behaviour cloning, RecurrentPPO; see

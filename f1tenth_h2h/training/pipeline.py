@@ -224,15 +224,20 @@ def _learned(path: Path) -> tuple[str, dict]:
 
 
 # ------------------------------------------------------------------ stages
+def _demo_scenarios(preset: Preset):
+    """The scenarios the teacher demonstrates on (and the student drives in DAgger rounds)."""
+    from f1tenth_h2h.scenarios import load_scenario_set
+
+    scenarios = load_scenario_set(preset.demo_set)
+    return scenarios.subset(preset.demo_limit, seed=0) if preset.demo_limit else scenarios
+
+
 def stage_demos(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True) -> dict[str, Any]:
     """Record the lattice expert on the preset's scenario set (resumes finished shards)."""
-    from f1tenth_h2h.scenarios import load_scenario_set
     from f1tenth_h2h.training.dataset import DemonstrationDataset
     from f1tenth_h2h.training.demonstrations import collect_demonstrations
 
-    scenarios = load_scenario_set(preset.demo_set)
-    if preset.demo_limit:
-        scenarios = scenarios.subset(preset.demo_limit, seed=0)
+    scenarios = _demo_scenarios(preset)
     collect_demonstrations(scenarios, paths.demos, expert="lattice", workers=workers,
                            chunk_size=min(40, len(scenarios)), progress=progress,
                            expert_kwargs=dict(preset.expert_kwargs) or None, noise=preset.demo_noise,
@@ -282,14 +287,11 @@ def final_bc(preset: Preset, paths: RunPaths) -> Path:
 def stage_dagger(preset: Preset, paths: RunPaths, *, workers: int = 2, progress: bool = True,
                  **_: Any) -> dict[str, Any]:
     """DAgger rounds on top of BC: the student drives, the teacher labels and takes over."""
-    from f1tenth_h2h.scenarios import load_scenario_set
     from f1tenth_h2h.training.bc import train_bc
     from f1tenth_h2h.training.dataset import DemonstrationDataset
     from f1tenth_h2h.training.demonstrations import LearnerDriving, collect_demonstrations
 
-    scenarios = load_scenario_set(preset.demo_set)
-    if preset.demo_limit:
-        scenarios = scenarios.subset(preset.demo_limit, seed=0)
+    scenarios = _demo_scenarios(preset)
     policy, data, out = paths.bc("gru") / "policy.ckpt", [paths.demos], {}
     for r in range(1, preset.dagger_rounds + 1):
         if not policy.is_file():
