@@ -3,7 +3,7 @@
 Run: ``python benchmarks/dynamics_throughput.py [--repeats 2000]``. Numba compiles
 during the warm-up, outside the timing. ``step_worlds`` includes the input checks;
 ``kernel`` is `step_worlds_kernel` (no checks); ``serial``/``parallel`` force one
-compiled loop, to check the threshold `dynamics._PARALLEL_MIN_WORLDS`.
+compiled loop, to check the threshold `dynamics.PARALLEL_DYNAMICS_MIN_WORLDS`.
 """
 from __future__ import annotations
 

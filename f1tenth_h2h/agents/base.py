@@ -16,6 +16,14 @@ import numpy as np
 from f1tenth_h2h.errors import AgentError
 
 from f1tenth_h2h.limits import ACTION_HIGH, ACTION_LOW, SPEED_MAX, SPEED_MIN, STEER_LIMIT  # noqa: F401 (re-exported)
+from f1tenth_h2h.sim.params import VehicleParams
+
+_CAR = VehicleParams()
+WHEELBASE = round(_CAR.lf + _CAR.lr, 2)
+"""Wheelbase the map-based agents steer with, m: the car's ``lf + lr`` (0.3302 m) to the
+centimetre, 0.33 m as the F1TENTH stack's Pure Pursuit has it."""
+HALF_WIDTH = _CAR.width / 2
+"""Half the car's width, m (0.155 m)."""
 
 DEFAULT_STEP_TIMEOUT = 10.0
 """Seconds one opponent call (a step of one world, or of all worlds sharing a batched

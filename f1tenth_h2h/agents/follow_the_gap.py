@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT
+from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT, WHEELBASE
 from f1tenth_h2h.agents.observation import scan_angles
 from f1tenth_h2h.errors import AgentError
 
@@ -156,7 +156,7 @@ class FollowTheGap:
         lookahead: float = 0.8,
         lookahead_time: float = 0.4,
         brake_step: float = 0.35,
-        wheelbase: float = 0.33,
+        wheelbase: float = WHEELBASE,
         a_lat: float = 8.0,
         a_brake: float = 6.5,
         stop_margin: float = 0.5,

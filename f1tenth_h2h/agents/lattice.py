@@ -13,7 +13,8 @@ with ``N = 6`` points 0.1 s apart, ``v_max = 7.5`` m/s, ``d_c = 0.5`` m, ``λ_c 
 range is below ``range_max``; walls count, as they do in the scan), speed scales
 0.1…1.0 in 19 steps of the line's speed profile, Pure Pursuit tracking.
 
-**Design choices** (the paper leaves them open):
+**Design choices** (the paper leaves them open; the measurements behind them are in
+``docs/results.md``, "Lattice planner tuning history"):
 
 * Offsets: 11 over ±0.75 m (the authors' release uses ±1.25 m on wider tracks).
   Our tracks are 2.2 m wide: a car (half width 0.155 m) at 0.75 m keeps ~0.2 m to
@@ -22,34 +23,18 @@ range is below ``range_max``; walls count, as they do in the scan), speed scales
   ``L = clip(T_lat·v, L_min, L_max)`` metres (Frenet-optimal-trajectory style, the
   "low speed" form): unlike ``d(t)`` its geometry stays finite at a standing start,
   so the curvature check means something at every speed. ``T_lat = 1.5`` s,
-  ``L ∈ [3, 10]`` m (was 1.0 s, [2, 8] m): a quintic over time ``T`` peaks at
-  ``5.77·Δd/T²`` lateral acceleration and ``1.875·Δd/L`` heading, so a 0.6 m move
-  asked ~3.5 m/s² and up to 0.56 rad of heading at a start. Pure Pursuit could not
-  unwind that heading once the car had sped up and overshot the offset by 0.2–0.4 m
-  into the wall (most of our wall hits: a swerve just after the start or a late
-  re-plan at 6–7 m/s). With 1.5 s / 3 m: ~1.5 m/s² and ≤ 0.38 rad. Measured on
-  Austin ``subset(144, seed=1|2)``: wall hits 10 → 6 and 8 → 7, car hits 15 → 14
-  and 17 → 13, overtakes 118 → 122 and 119 → 122; timed laps unchanged (±0.4 s).
-  A larger edge margin, offsets limited to ±0.6 m, or a longer lookahead did not
-  help on both subsets (the longer lookahead doubled the wall hits). It starts from the
-  previous plan's ``(d, d', d'')`` at the car's ``s`` (Werling-style continuity);
-  from the measured ``d`` with zero slope after a reset or when the car is > 0.8 m
-  off its plan. Starting from the measured state instead makes Pure Pursuit chase
-  its own tracking error (the car drifts wide in corners).
+  ``L ∈ [3, 10]`` m: a quintic over ``L`` peaks at ``1.875·Δd/L`` heading, so a
+  0.6 m move asks ≤ 0.38 rad of heading, which Pure Pursuit can unwind before the car
+  overshoots the offset. It starts from the previous plan's ``(d, d', d'')`` at the
+  car's ``s`` (Werling-style continuity); from the measured ``d`` with zero slope after
+  a reset or when the car is > 0.8 m off its plan. Starting from the measured state
+  instead makes Pure Pursuit chase its own tracking error (the car drifts wide in corners).
 * Tracking: Pure Pursuit on the chosen path with lookahead ``0.5 + 0.1·v`` m capped
   at 1.5 m (shorter than the opponent's, which cuts corners by up to 0.66 m), divided
   by ``1 + c·max|κ_path|`` (``c = 3`` m, never below 0.5 m) with ``κ_path`` the plan's
   curvature at 5 points within the lookahead: a long lookahead on a bend or a lateral
   move cuts inside the plan and leaves heading error that overshoots the offset at
-  6–7 m/s. Measured (wall/car hits, overtakes) on Austin ``subset(144, seed=1)``,
-  ``seed=2`` and Moscow ``subset(144, seed=1)``: ``c = 0``: 6/14/122, 7/13/122,
-  6/19/119; ``c = 1``: 5/10/128, 4/12/126, 3/19/122; ``c = 3``: 1/6/135, 0/10/132,
-  2/17/125; ``c = 5`` oscillates: 16/7/119, 10/9/123, 3/17/124. Timed laps with
-  ``c = 3``: 63.5 / 52.6 / 50.7 / 63.9 s (were 63.6 / 52.8 / 50.9 / 64.2 s). Full
-  720 grids, car/wall hits: Austin 62/40 → 45/5 (664 overtakes), Moscow 88/24 →
-  81/9 (629 overtakes). A
-  rear-wheel-feedback tracker (``atan(L·κ_path)`` feedforward + heading/offset
-  feedback) was worse at every gain tried (Austin seed 1: 12–28 wall hits).
+  6–7 m/s.
 * Longitudinal: from the current speed, each 0.1 s step moves toward
   ``scale × profile(s)`` by at most the profile's own acceleration/braking limits
   (5 / 7 m/s²); the car advances ``v·dt`` along the candidate path.
@@ -74,25 +59,24 @@ opponent model or extra rule is added.
 
 * ``keep_pace = ρ``: each cost point's clearance is also taken as if what the car sees
   kept ``ρ`` of its speed, and the worse of the two counts. A car alongside then blocks a
-  lateral move toward it until it is behind, which removes the early cut-back: on the
-  full Austin grid, alongside collisions 46 → 4, safety 92.5 → 98.3 %, overtakes 91.8 →
-  96.2 % at ``ρ = 0.7``.
+  lateral move toward it until it is behind, which removes the early cut-back.
 * ``side_bias``: a cost per metre of offset to the right, far below a speed step, so
   near-ties (a centred car ahead on a straight) are passed on the left every time. The
   paper's expert breaks them by rounding noise, a coin flip a student cannot learn and
-  averages into a timid middle. With ``ρ = 0.7``: 98.2 % safety, 94.9 % overtakes.
+  averages into a timid middle.
 """
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit
 
-from f1tenth_h2h.agents.base import SPEED_MAX, STEER_LIMIT, resolve_reference
+from f1tenth_h2h.agents.base import HALF_WIDTH, SPEED_MAX, STEER_LIMIT, WHEELBASE, resolve_reference
 from f1tenth_h2h.agents.observation import scan_angles
 from f1tenth_h2h.errors import AgentError
+from f1tenth_h2h.limits import G, MU, PAPER_V_MAX
 
 if TYPE_CHECKING:
     from f1tenth_h2h.track.reference import ReferenceLine
@@ -102,8 +86,6 @@ N_POINTS = 6
 """Cost points per candidate (paper)."""
 POINT_DT = 0.1
 """Seconds between cost points (paper)."""
-V_MAX = 7.5
-"""Speed normalising the progress term, m/s (paper)."""
 D_C = 0.5
 """Clearance below which a point is penalised, m (paper)."""
 LAMBDA_C = 5.0
@@ -118,13 +100,65 @@ _LOST = 1.5  # m off the line after a windowed search → global search (e.g. a 
 _GEOM_SAMPLES = 10  # curvature/corridor samples along the lateral transition
 # table columns
 _X, _Y, _NX, _NY, _KAPPA, _SPEED, _ROOM_L, _ROOM_R = range(8)
-# params vector
-(_P_VMAX, _P_DC, _P_LAMBDA, _P_DT, _P_TLAT, _P_LMIN, _P_LMAX, _P_AACC, _P_ADEC, _P_KMAX, _P_ALAT,
- _P_EDGE, _P_RMAX, _P_LD0, _P_LDGAIN, _P_LDMAX, _P_WB, _P_STEER, _P_EPS_C, _P_EPS_S, _P_VCAP, _P_REINIT, _P_THIN,
- _P_LDK, _P_SIDE, _P_PACE) = range(26)
 
 
-def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = V_MAX,
+class PlannerParams(NamedTuple):
+    """The scalars of one planner, as the numba kernels read them (all floats: numba takes
+    a NamedTuple of one type as a plain value)."""
+
+    v_max: float
+    """Speed normalising the progress term, m/s (paper: 7.5)."""
+    d_c: float
+    """Clearance below which a cost point is penalised, m."""
+    lambda_c: float
+    """Weight of the clearance term."""
+    dt: float
+    """Seconds between cost points."""
+    lateral_time: float
+    """``T_lat``, s: the lateral transition is ``clip(T_lat·v, lateral_min, lateral_max)`` long."""
+    lateral_min: float
+    """Shortest lateral transition, m."""
+    lateral_max: float
+    """Longest lateral transition, m."""
+    accel: float
+    """Acceleration limit of the speed projection, m/s²."""
+    brake: float
+    """Braking limit of the speed projection, m/s²."""
+    kappa_max: float
+    """Largest feasible path curvature, 1/m (``tan(steer limit) / wheelbase``)."""
+    a_lat: float
+    """Lateral acceleration limit at the cost points, m/s²."""
+    edge: float
+    """Car half width plus edge margin, m: kept inside the track corridor."""
+    range_max: float
+    """LiDAR range; returns at or beyond it are no obstacle, m."""
+    lookahead_min: float
+    """Pure Pursuit lookahead at rest (and its floor), m."""
+    lookahead_gain: float
+    """Lookahead growth with speed, s."""
+    lookahead_max: float
+    """Lookahead cap, m."""
+    wheelbase: float
+    """Wheelbase Pure Pursuit steers with, m."""
+    steer_limit: float
+    """Steering command limit, rad."""
+    tie_centre: float
+    """Tie-break cost per metre of offset, 1/m."""
+    tie_switch: float
+    """Tie-break cost per metre of offset change from the last choice, 1/m."""
+    speed_cap: float
+    """Top speed command, m/s."""
+    reinit: float
+    """Distance off the previous plan beyond which planning restarts from the measured offset, m."""
+    lookahead_curvature: float
+    """``c`` in ``ld / (1 + c·max|κ_path|)``, m."""
+    side_bias: float
+    """Cost per metre of offset to the right of the line."""
+    keep_pace: float
+    """``ρ``: clearance also taken as if what the car sees kept this share of its speed."""
+
+
+def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = PAPER_V_MAX,
                  d_c: float = D_C, lambda_c: float = LAMBDA_C) -> np.ndarray:
     """The paper's cost ``J`` of candidates, numpy reference of what the planner computes.
 
@@ -193,12 +227,8 @@ def _path_curvature(kr, d, dp, dpp):
 
 
 @njit(cache=True)
-def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g, thin):
-    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car.
-
-    Consecutive returns closer than ``thin`` to the last kept one are skipped: a wall seen
-    by 1440 beams is kept at ``thin`` spacing, so clearances are off by at most ``thin``.
-    """
+def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
+    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car."""
     n = scan.shape[0]
     cy_ = math.cos(yaw)
     sy_ = math.sin(yaw)
@@ -207,9 +237,6 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g, thin):
     pc = np.empty(n, np.int64)
     m = 0
     half = 0.5 * g * cell
-    kx = 1e300
-    ky = 1e300
-    thin2 = thin * thin
     for b in range(n):
         r = scan[b]
         if not (r < rmax) or r > reach:
@@ -218,10 +245,6 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g, thin):
         sa = sin_a[b] * cy_ + cos_a[b] * sy_
         lx = r * ca
         ly = r * sa
-        if (lx - kx) ** 2 + (ly - ky) ** 2 < thin2:  # within `thin` of the last kept return
-            continue
-        kx = lx
-        ky = ly
         ix = int(math.floor((lx + half) / cell))
         iy = int(math.floor((ly + half) / cell))
         if ix < 0 or iy < 0 or ix >= g or iy >= g:
@@ -274,31 +297,31 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     n_off = offsets.shape[0]
     n_sc = scales.shape[0]
     v0 = max(v0, 0.0)
-    dt = p[_P_DT]
-    d_c = p[_P_DC]
-    pace = p[_P_PACE]
-    vmax = p[_P_VMAX]
+    dt = p.dt
+    d_c = p.d_c
+    pace = p.keep_pace
+    vmax = p.v_max
     row0 = _row(table, ds, s0)
     # start from the previous plan at this s (Werling-style continuity: Pure Pursuit, not the
     # plan, absorbs the tracking error); from the measured d with zero slope after a reset,
-    # past the old plan's end, or when the car is more than `_P_REINIT` off it
+    # past the old plan's end, or when the car is more than `p.reinit` off it
     dp0 = 0.0
     dpp0 = 0.0
     if prev[1] > 0.0:
         u = ((s0 - prev[0]) % length) / prev[1]
         dq, dq1, dq2 = _lateral(min(u, 1.0), prev[2], prev[3], prev[4], prev[5])
-        if u < 2.0 and abs(dq - d0) < p[_P_REINIT]:
+        if u < 2.0 and abs(dq - d0) < p.reinit:
             d0 = dq
             dp0 = dq1 / prev[1]
             dpp0 = dq2 / (prev[1] * prev[1])
-    lat_len = min(max(p[_P_TLAT] * v0, p[_P_LMIN]), p[_P_LMAX])
+    lat_len = min(max(p.lateral_time * v0, p.lateral_min), p.lateral_max)
     big_d1 = dp0 * lat_len
     big_d2 = dpp0 * lat_len * lat_len
     # obstacles: every point any candidate reaches lies within `reach - d_c` of the car
-    vtop = max(v0, p[_P_VCAP])
+    vtop = max(v0, p.speed_cap)
     reach = vtop * dt * n_points + 2.0 + d_c
     g = int(math.ceil(2.0 * reach / d_c)) + 2
-    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p[_P_RMAX], reach, d_c, g, p[_P_THIN])
+    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p.range_max, reach, d_c, g)
     # geometric checks per offset along the transition
     geo_ok = np.ones(n_off, np.bool_)
     for j in range(n_off):
@@ -308,7 +331,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
             d, d1, d2 = _lateral(xs, d0, big_d1, big_d2, goal)
             row = _row(table, ds, s0 + xs * lat_len)
             kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
-            if abs(kap) > p[_P_KMAX] or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]:
+            if abs(kap) > p.kappa_max or d + p.edge > row[_ROOM_L] or -d + p.edge > row[_ROOM_R]:
                 geo_ok[j] = False
                 break
     best = 1e300
@@ -327,7 +350,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
             d1 = big_d1
             for i in range(n_points):
                 target = scales[k] * row[_SPEED]
-                v = v + min(max(target - v, -p[_P_ADEC] * dt), p[_P_AACC] * dt)
+                v = v + min(max(target - v, -p.brake * dt), p.accel * dt)
                 q = 1.0 - row[_KAPPA] * d
                 dp = d1 / lat_len
                 sd += v * dt / math.sqrt(max(q * q + dp * dp, 1e-6))  # path length → reference arc length
@@ -343,16 +366,16 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
                                                    d_c, g, dmin2))
                 if ok:
                     kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
-                    if (v * v * abs(kap) > p[_P_ALAT] or abs(kap) > p[_P_KMAX]
-                            or d + p[_P_EDGE] > row[_ROOM_L] or -d + p[_P_EDGE] > row[_ROOM_R]):
+                    if (v * v * abs(kap) > p.a_lat or abs(kap) > p.kappa_max
+                            or d + p.edge > row[_ROOM_L] or -d + p.edge > row[_ROOM_R]):
                         ok = False
             dmin = math.sqrt(dmin2)
             pen = max(0.0, 1.0 - dmin / d_c)
             speed_term[j, k] = acc / n_points
-            clear_term[j, k] = p[_P_LAMBDA] * pen * pen
+            clear_term[j, k] = p.lambda_c * pen * pen
             feasible[j, k] = ok
-            key = (speed_term[j, k] + clear_term[j, k] + p[_P_EPS_C] * abs(offsets[j])
-                   + p[_P_EPS_S] * abs(offsets[j] - last) + p[_P_SIDE] * max(0.0, -offsets[j]))
+            key = (speed_term[j, k] + clear_term[j, k] + p.tie_centre * abs(offsets[j])
+                   + p.tie_switch * abs(offsets[j] - last) + p.side_bias * max(0.0, -offsets[j]))
             if ok and key < best:
                 best, bj, bk = key, j, k
             if key < best_any:
@@ -361,23 +384,23 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     if fallback:
         bj, bk = aj, ak
     # Pure Pursuit on the chosen path; the lookahead shrinks with the path's peak |κ| within it
-    ld = min(max(p[_P_LD0] + p[_P_LDGAIN] * v0, p[_P_LD0]), p[_P_LDMAX])
+    ld = min(max(p.lookahead_min + p.lookahead_gain * v0, p.lookahead_min), p.lookahead_max)
     kmax = 0.0
     for m in range(1, 6):
         xs = m * ld / 5.0
         dq, dq1, dq2 = _lateral(xs / lat_len, d0, big_d1, big_d2, offsets[bj])
         rq = _row(table, ds, s0 + xs)
         kmax = max(kmax, abs(_path_curvature(rq[_KAPPA], dq, dq1 / lat_len, dq2 / (lat_len * lat_len))))
-    ld = max(p[_P_LD0], ld / (1.0 + p[_P_LDK] * kmax))
+    ld = max(p.lookahead_min, ld / (1.0 + p.lookahead_curvature * kmax))
     d, _, _ = _lateral(ld / lat_len, d0, big_d1, big_d2, offsets[bj])
     row = _row(table, ds, s0 + ld)
     gx = row[_X] + row[_NX] * d - x
     gy = row[_Y] + row[_NY] * d - y
     alpha = math.atan2(gy, gx) - yaw
     dist = max(math.hypot(gx, gy), 1e-6)
-    steer = math.atan(2.0 * p[_P_WB] * math.sin(alpha) / dist)
-    steer = min(max(steer, -p[_P_STEER]), p[_P_STEER])
-    speed = min(scales[bk] * row0[_SPEED], p[_P_VCAP])
+    steer = math.atan(2.0 * p.wheelbase * math.sin(alpha) / dist)
+    steer = min(max(steer, -p.steer_limit), p.steer_limit)
+    speed = min(scales[bk] * row0[_SPEED], p.speed_cap)
     prev[0] = s0
     prev[1] = lat_len
     prev[2] = d0
@@ -441,8 +464,6 @@ class LatticePlanner:
         reference: a ready reference line instead of ``track`` + ``line``; the
             corridor is then ``±corridor`` metres.
         corridor: half width of the corridor without a track, m.
-        scan_thinning: consecutive returns closer than this to the last kept one are
-            skipped (m); clearances are then off by at most this much.
         side_bias: cost per metre of offset to the right of the line (0 = the paper's
             symmetric cost). A small bias turns near-ties between passing left and right
             into "pass left", so the choice is a function of what the car sees and a
@@ -475,19 +496,18 @@ class LatticePlanner:
         a_lat: float | None = None,
         accel: float | None = None,
         brake: float | None = None,
-        wheelbase: float = 0.33,
+        wheelbase: float = WHEELBASE,
         edge_margin: float = 0.05,
-        half_width: float = 0.155,
+        half_width: float = HALF_WIDTH,
         lookahead: tuple[float, float, float] = (0.5, 0.1, 1.5),
         speed_cap: float | None = None,
         reference: "ReferenceLine | Any | None" = None,
         corridor: float = 1.1,
-        scan_thinning: float = 0.0,
         lookahead_curvature: float = 3.0,
         side_bias: float = 0.0,
         keep_pace: float = 0.0,
     ) -> None:
-        from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE, MU
+        from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE
 
         reference = resolve_reference(track, line, reference, "LatticePlanner")
         self.offsets = np.ascontiguousarray(offsets, dtype=np.float64).reshape(-1)
@@ -496,7 +516,7 @@ class LatticePlanner:
             raise AgentError(f"LatticePlanner offsets must be a non-empty list of finite metres, got {offsets!r}")
         if self.speed_scales.size == 0 or not ((self.speed_scales > 0) & (self.speed_scales <= 1.5)).all():
             raise AgentError(f"LatticePlanner speed_scales must lie in (0, 1.5], got {speed_scales!r}")
-        a_lat = 1.1 * MU * 9.81 if a_lat is None else a_lat
+        a_lat = 1.1 * MU * G if a_lat is None else a_lat
         accel = A_ACCEL if accel is None else accel
         brake = A_BRAKE if brake is None else brake
         lo_len, hi_len = lateral_length
@@ -520,10 +540,15 @@ class LatticePlanner:
         self._lidar = lidar
         range_max = float(getattr(lidar, "range_max", 10.0))
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
-        self.params = np.array([V_MAX, D_C, LAMBDA_C, POINT_DT, lateral_time, lo_len, hi_len, accel, brake,
-                                math.tan(STEER_LIMIT) / wheelbase, a_lat, half_width + edge_margin,
-                                range_max, *lookahead, wheelbase, STEER_LIMIT, 2e-3, 1e-3, cap, 0.8, scan_thinning,
-                                lookahead_curvature, side_bias, keep_pace], dtype=np.float64)
+        lo_ahead, gain_ahead, hi_ahead = lookahead
+        numbers = dict(
+            v_max=PAPER_V_MAX, d_c=D_C, lambda_c=LAMBDA_C, dt=POINT_DT, lateral_time=lateral_time,
+            lateral_min=lo_len, lateral_max=hi_len, accel=accel, brake=brake,
+            kappa_max=math.tan(STEER_LIMIT) / wheelbase, a_lat=a_lat, edge=half_width + edge_margin,
+            range_max=range_max, lookahead_min=lo_ahead, lookahead_gain=gain_ahead, lookahead_max=hi_ahead,
+            wheelbase=wheelbase, steer_limit=STEER_LIMIT, tie_centre=2e-3, tie_switch=1e-3, speed_cap=cap,
+            reinit=0.8, lookahead_curvature=lookahead_curvature, side_bias=side_bias, keep_pace=keep_pace)
+        self.params = PlannerParams(**{key: float(value) for key, value in numbers.items()})
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None

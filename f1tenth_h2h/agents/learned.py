@@ -35,24 +35,12 @@ import json
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from f1tenth_h2h.agents.observation import VECTOR_BEAMS, obs_to_vector
 from f1tenth_h2h.errors import AgentError
-
-_LOADERS: dict[str, Callable[..., Any]] = {}
-
-
-def register_policy_loader(suffix: str, loader: Callable[..., Any]) -> None:
-    """Let ``LearnedAgent`` open files ending in ``suffix`` (e.g. this project's ``.pt`` checkpoints).
-
-    ``loader(path, device=..., deterministic=...)`` returns a runner with
-    ``reset()`` and ``act(obs_batch) -> (K, 2)``. Registered loaders win over built-ins.
-    """
-    _LOADERS[suffix.lower()] = loader
-
 
 def _need(module: str, what: str, extra: str) -> Any:
     import importlib
@@ -289,14 +277,12 @@ class LearnedAgent:
         if not isinstance(trust, bool):
             raise AgentError(f"LearnedAgent: trust must be True or False, got {trust!r}")
         kwargs = dict(device=device, deterministic=deterministic, algo=algo, n_beams=n_beams, trust=trust)
-        if suffix in _LOADERS:
-            self.runner = _LOADERS[suffix](self.path, **kwargs)
-        elif suffix in _BUILTIN:
+        if suffix in _BUILTIN:
             self.runner = _BUILTIN[suffix](self.path, **kwargs)
         elif suffix in _TORCHSCRIPT_SUFFIXES:
             self.runner = _TorchScriptRunner(self.path, **kwargs)
         else:
-            known = sorted({*_LOADERS, *_BUILTIN, *_TORCHSCRIPT_SUFFIXES})
+            known = sorted({*_BUILTIN, *_TORCHSCRIPT_SUFFIXES})
             raise AgentError(f"LearnedAgent: cannot tell the format of {self.path}; known suffixes: {', '.join(known)}")
 
     @property

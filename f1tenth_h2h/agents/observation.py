@@ -28,9 +28,6 @@ from f1tenth_h2h.errors import AgentError
 VECTOR_BEAMS = 180
 """Beams in the flat observation vector (End2Race: every 8th of 1440)."""
 
-VECTOR_SIZE = VECTOR_BEAMS + 1
-"""Length of :func:`obs_to_vector`'s output: 180 ranges then the own speed."""
-
 
 @lru_cache(maxsize=32)
 def _beam_angles(n_beams: int, fov: float, layout: str) -> np.ndarray:

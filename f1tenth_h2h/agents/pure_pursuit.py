@@ -5,7 +5,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT, resolve_reference
+from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT, WHEELBASE, resolve_reference
 from f1tenth_h2h.errors import AgentError
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ class PurePursuit:
         speed_scale: ``α`` multiplying the profile speed (scenario opponents use 0.4–0.8).
         speed_cap: optional top speed in m/s.
         lookahead: ``(min m, gain s, max m)``; the default suits 7.5 m/s on 2.2 m tracks.
-        wheelbase: ``L`` in metres (F1TENTH: lf + lr = 0.33).
+        wheelbase: ``L`` in metres (default `WHEELBASE`, the car's lf + lr = 0.33).
         reference: a ready :class:`~f1tenth_h2h.track.reference.ReferenceLine` instead
             of ``track`` + ``line`` (anything with ``.curve`` and ``.speed_at``).
     """
@@ -65,7 +65,7 @@ class PurePursuit:
         speed_scale: float = 1.0,
         speed_cap: float | None = None,
         lookahead: tuple[float, float, float] = (0.6, 0.15, 2.0),
-        wheelbase: float = 0.33,
+        wheelbase: float = WHEELBASE,
         reference: "ReferenceLine | Any | None" = None,
     ) -> None:
         reference = resolve_reference(track, line, reference, "PurePursuit")

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 from typing import Any
 
-CAR_LENGTH = 0.58
+from f1tenth_h2h.sim.params import VehicleParams
+
+CAR_LENGTH = VehicleParams().length
 """An overtake needs the ego ahead by at least one car length along the centerline."""
 
 OUTCOMES = ("overtake", "follow", "collision", "opponent_fault")

@@ -21,6 +21,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.sim.params import VehicleParams
+
+_CAR = VehicleParams()  # the default footprint drawn when none is given
 EGO_COLOR = (30, 90, 230)
 OPP_COLOR = (220, 40, 40)
 CAR_COLORS = (EGO_COLOR, OPP_COLOR)
@@ -366,7 +369,7 @@ def _text_height(draw, font) -> float:
     return bottom - top
 
 
-def car_outlines(state: np.ndarray, length: float = 0.58, width: float = 0.31) -> np.ndarray:
+def car_outlines(state: np.ndarray, length: float = _CAR.length, width: float = _CAR.width) -> np.ndarray:
     """``(2, 4, 2)`` footprint corners of a world's two cars (the collision check's own corners)."""
     from f1tenth_h2h.sim import collisions
     from f1tenth_h2h.sim import dynamics as d

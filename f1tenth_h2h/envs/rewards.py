@@ -8,7 +8,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """``r_t = progress·d_t − collision·c_t (− speed_penalty·max(0, v_target − v))``.
+    """``r_t = progress·d_t − collision·c_t + time``.
 
     Args:
         progress: weight of the metres gained along the centerline this step (paper: 0.01).

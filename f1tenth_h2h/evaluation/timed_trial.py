@@ -29,7 +29,7 @@ def timed_trial(
         ``record=True`` the ego's ``(T, 7)`` ``trajectory``.
     """
     from f1tenth_h2h.agents import make_agent
-    from f1tenth_h2h.envs.core import pose_on_line
+    from f1tenth_h2h.envs.core import FRENET_WINDOW, pose_on_line
     from f1tenth_h2h.envs.observations import full_observations
     from f1tenth_h2h.sim import dynamics
     from f1tenth_h2h.sim.simulator import NO_COLLISION, SimConfig, Simulator
@@ -51,14 +51,14 @@ def timed_trial(
     crashed, lap_time = False, float("nan")
     n_max = int(max_time / cfg.control_dt)
     while steps < n_max:
-        s, d = center.project(res.state[:, 0, :2], s_hint=s_prev, window=6.0)
+        s, d = center.project(res.state[:, 0, :2], s_hint=s_prev, window=FRENET_WINDOW)
         frenet = np.zeros((1, 2, 2))
         frenet[0, 0] = [float(s[0]), float(d[0])]
         obs = full_observations(res.state, res.scans, frenet)
         actions[0, 0] = ego.act({k: v[0, 0] for k, v in obs.items()})
         res = sim.step(actions)
         steps += 1
-        s_new, _ = center.project(res.state[:, 0, :2], s_hint=s_prev, window=6.0)
+        s_new, _ = center.project(res.state[:, 0, :2], s_hint=s_prev, window=FRENET_WINDOW)
         gained = float(center.progress(s_prev, s_new)[0])
         s_prev = np.asarray(s_new, dtype=float).reshape(1)
         progress += gained

@@ -20,7 +20,6 @@ from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, variant_con
 
 FORMAT = "f1tenth_h2h.end2race"
 VERSION = 1
-SUFFIX = ".ckpt"
 
 
 def load_error_text(err: BaseException) -> str:

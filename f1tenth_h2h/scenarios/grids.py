@@ -7,6 +7,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.limits import PAPER_V_MAX
 from f1tenth_h2h.scenarios.schema import FIELD_CHECKS, LINES, suggest
 from f1tenth_h2h.scenarios.scenario import Scenario
 from f1tenth_h2h.scenarios.scenario_set import ScenarioSet
@@ -99,7 +100,7 @@ def unseen_opponent_grid(
     delta_s0: float = 10.0,
     alphas: Sequence[float] = (0.5, 0.7, 0.9),
     duration: float = 12.0,
-    speed_cap: float = 7.5,
+    speed_cap: float = PAPER_V_MAX,
     opponent: str = "follow_the_gap",
     r_opp: str = "center",
 ) -> list[Scenario]:

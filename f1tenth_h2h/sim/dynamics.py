@@ -64,6 +64,7 @@ import numpy as np
 from numba import njit, prange
 
 from f1tenth_h2h.errors import SimulationError
+from f1tenth_h2h.limits import G  # noqa: F401 (re-exported: the kernels' gravity)
 from f1tenth_h2h.sim.params import (
     A_MAX, C_SF, C_SR, H, INERTIA, LF, LR, MASS, MU, N_PARAMS, S_MAX, S_MIN, SV_MAX, SV_MIN,
     V_MAX, V_MIN, V_SWITCH,
@@ -71,7 +72,7 @@ from f1tenth_h2h.sim.params import (
 
 __all__ = [
     "X", "Y", "DELTA", "V", "YAW", "YAW_RATE", "BETA", "STATE_DIM", "KS_STATE_DIM",
-    "G", "KINEMATIC_SPEED", "STEER_DEAD_BAND",
+    "G", "KINEMATIC_SPEED", "STEER_DEAD_BAND", "PARALLEL_DYNAMICS_MIN_WORLDS",
     "step_worlds", "step_worlds_kernel", "step_car", "derivatives", "ks_derivatives",
     "make_steer_buffer",
     "steering_constraint", "accl_constraints", "speed_steer_controller",
@@ -83,15 +84,17 @@ STATE_DIM = 7
 KS_STATE_DIM = 5
 """Length of a kinematic single-track state ``[x, y, δ, v, ψ]`` (`ks_derivatives`)."""
 
-G = 9.81
-"""Gravity [m/s²] (the gym's value)."""
 KINEMATIC_SPEED = 0.5
 """Below this |v| [m/s] the kinematic model replaces the ST model."""
 STEER_DEAD_BAND = 1e-4
 """|target − δ| [rad] under which the bang-bang steering controller rests."""
 
 _TWO_PI = 2.0 * math.pi
-_PARALLEL_MIN_WORLDS = 32  # fewer worlds: threads cost more than they save (see benchmarks)
+PARALLEL_DYNAMICS_MIN_WORLDS = 32
+"""Below this many worlds `step_worlds_kernel` runs its serial loop even where threads are
+allowed: one world's RK4 step is cheap, so a parallel launch pays only from about 32 worlds
+(``benchmarks/dynamics_throughput.py``). The scans and collision checks, far heavier per
+world, use threads from `f1tenth_h2h.sim.simulator.THREADED_MIN_WORLDS` worlds up."""
 
 
 # --------------------------------------------------------------------------- constraints
@@ -296,7 +299,7 @@ def step_worlds_kernel(state: np.ndarray, targets: np.ndarray, params: np.ndarra
                        steer_buffer: np.ndarray, steer_delay: int, physics_dt: float,
                        n_substeps: int, friction_limited: bool, lat_acc: np.ndarray) -> None:
     """`step_worlds` without input checks (for callers that validated once)."""
-    kernel = _step_parallel if state.shape[0] >= _PARALLEL_MIN_WORLDS else _step_serial
+    kernel = _step_parallel if state.shape[0] >= PARALLEL_DYNAMICS_MIN_WORLDS else _step_serial
     kernel(state, targets, params, steer_buffer, steer_delay, physics_dt, n_substeps,
            friction_limited, lat_acc)
 

@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from f1tenth_h2h.limits import MU
+
 __all__ = [
     "VehicleParams",
     "PARAM_NAMES",
@@ -44,7 +46,7 @@ class VehicleParams:
         width, length: footprint rectangle, centred on the centre of gravity [m].
     """
 
-    mu: float = 1.0489
+    mu: float = MU
     C_Sf: float = 4.718
     C_Sr: float = 5.4562
     lf: float = 0.15875

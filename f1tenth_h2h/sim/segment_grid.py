@@ -105,11 +105,6 @@ class SegmentGrid(NamedTuple):
         return cls(seg, one_sided, _table(seg, one_sided, float(reach), float(cell_size), True),
                    _table(seg, one_sided, float(contact_reach), float(contact_cell_size), False))
 
-    @property
-    def n_segments(self) -> int:
-        """Number of indexed segments."""
-        return int(self.segments.shape[0])
-
     def near(self, x: float, y: float, table: str = "sensor") -> np.ndarray:
         """Indices of the segments listed for point ``(x, y)`` (a superset of those within reach)."""
         t = getattr(self, table)

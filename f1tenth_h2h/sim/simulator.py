@@ -53,8 +53,11 @@ SPEED_MARGIN = 1.0
 MAX_STEER_DELAY = 1.0
 """Seconds; a longer steering delay is refused as surely a count of steps, not seconds."""
 
-PARALLEL_MIN_WORLDS = 8
-"""Below this many worlds the kernels run on one thread (see `SimConfig.threads`)."""
+THREADED_MIN_WORLDS = 8
+"""Below this many worlds a simulator runs its kernels on one numba thread (see
+`SimConfig.threads`): from here on the scans and collision checks, most of a step, gain from
+threads. The dynamics kernel alone needs more worlds to gain
+(`f1tenth_h2h.sim.dynamics.PARALLEL_DYNAMICS_MIN_WORLDS`)."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,7 @@ class SimConfig:
         beam_stride: compute every ``beam_stride``-th beam only (8 → 180 of 1440 beams).
         collisions: check car–wall and car–car collisions after every control step.
         threads: numba threads for the kernels; ``None`` uses one thread below
-            `PARALLEL_MIN_WORLDS` worlds (a parallel launch costs more than it saves
+            `THREADED_MIN_WORLDS` worlds (a parallel launch costs more than it saves
             there, and much more on a loaded machine) and, above, the numba thread
             count in force when the simulator is made (``numba.set_num_threads``).
     """
@@ -225,7 +228,7 @@ class Simulator:
         self._collision = np.zeros((n, N_CARS), dtype=np.int8)
         self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
         # the caller's numba thread count (a worker process may have lowered it) is the most
-        self._threads = self.config.threads or (numba.get_num_threads() if n >= PARALLEL_MIN_WORLDS else 1)
+        self._threads = self.config.threads or (numba.get_num_threads() if n >= THREADED_MIN_WORLDS else 1)
 
     @classmethod
     def from_track(cls, track, n_worlds: int = 1, **kwargs) -> "Simulator":

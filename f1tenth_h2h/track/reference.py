@@ -43,6 +43,7 @@ import numpy as np
 from numba import njit
 
 from f1tenth_h2h.errors import TrackError
+from f1tenth_h2h.limits import G, MU, PAPER_V_MAX
 from f1tenth_h2h.track.geometry import ClosedCurve
 from f1tenth_h2h.track.track import REFERENCE_FRACTIONS
 
@@ -53,8 +54,6 @@ A_ACCEL = 5.0
 """Default longitudinal acceleration limit, m/s² (sim a_max = 9.51)."""
 A_BRAKE = 7.0
 """Default braking limit, m/s²."""
-MU = 1.0489
-"""Tyre friction coefficient of the F1TENTH gym vehicle."""
 CORRIDOR = 0.05
 """Largest lateral shift (m) the smoothing may apply to a nominal offset line."""
 _LAMBDA = 8.0
@@ -117,9 +116,9 @@ def speed_profile(
     curvature: np.ndarray,
     ds: float,
     *,
-    v_max: float = 7.5,
+    v_max: float = PAPER_V_MAX,
     mu: float = MU,
-    g: float = 9.81,
+    g: float = G,
     a_accel: float = A_ACCEL,
     a_brake: float = A_BRAKE,
     closed: bool = True,
@@ -298,7 +297,7 @@ def smooth_offset(
 def make_reference_lines(
     track: "Track",
     *,
-    v_max: float = 7.5,
+    v_max: float = PAPER_V_MAX,
     fractions: dict[str, float] = REFERENCE_FRACTIONS,
     spacing: float = 0.1,
     a_accel: float = A_ACCEL,
