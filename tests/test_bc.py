@@ -14,34 +14,12 @@ import torch
 from f1tenth_h2h.errors import TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy
 from f1tenth_h2h.policies.network import End2RaceNet, variant_config
-from f1tenth_h2h.scenarios import Scenario
-from f1tenth_h2h.training import DemonstrationDataset, collect_demonstrations
+from f1tenth_h2h.training import DemonstrationDataset
 from f1tenth_h2h.training import bc
 from f1tenth_h2h.training.bc import BCConfig, evaluate_bc_loss, masked_bc_loss, train_bc
 
-TRACK = "procedural:3"
 SMALL = {"hidden": 16, "head_hidden": 16}  # a fast GRU for the mechanics tests
-
-
-@pytest.fixture(scope="session")
-def dataset_dir(tmp_path_factory):
-    """Seven clean 1 s runs and one where the ego rams a crawling opponent (dropped from BC)."""
-    base = dict(track=TRACK, r_opp="left", alpha_opp=0.6, duration=1.0)
-    scenarios = [Scenario(s0=15.0 * i, delta_s0=4.0, seed=i, scenario_id=f"t/{i}", **base) for i in range(7)]
-    scenarios.append(Scenario(track=TRACK, s0=70.0, delta_s0=1.5, r_opp="center", alpha_opp=0.02, duration=1.0,
-                              seed=7, scenario_id="t/7"))
-    path = collect_demonstrations(scenarios, tmp_path_factory.mktemp("bc") / "ds", expert="pure_pursuit",
-                                  workers=1, chunk_size=8, progress=False)
-    assert DemonstrationDataset(path).kept() == list(range(7))
-    return path
-
-
-@pytest.fixture(autouse=True)
-def _few_threads():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # dataset_dir: tests/conftest.py
 
 
 def _cfg(**kw) -> BCConfig:

@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import demo_scenarios
 
 from f1tenth_h2h.envs.core import start_poses
 from f1tenth_h2h.evaluation.head_to_head import evaluate
@@ -21,12 +22,8 @@ STEPS = 40  # 1 s at 40 Hz
 
 
 def _scenarios() -> list[Scenario]:
-    """Three clean runs and one where the ego rams a crawling opponent 2 m ahead on its line."""
-    base = dict(track=TRACK, r_opp="left", alpha_opp=0.6, duration=1.0)
-    out = [Scenario(s0=20.0 * i, delta_s0=4.0, seed=i, scenario_id=f"t/{i}", **base) for i in range(3)]
-    out.append(Scenario(track=TRACK, s0=70.0, delta_s0=1.5, r_opp="center", alpha_opp=0.02, duration=1.0,
-                        seed=3, scenario_id="t/3"))
-    return out
+    """Three clean runs and one where the ego rams a crawling opponent on its line."""
+    return demo_scenarios(3, 20.0)
 
 
 def _collect(path, **kw):
@@ -40,6 +37,7 @@ def _arrays(path) -> dict:
 
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory):
+    """Overrides the conftest's dataset: four episodes in shards of two, which these tests count."""
     return _collect(tmp_path_factory.mktemp("demos") / "ds")
 
 

@@ -52,15 +52,14 @@ def test_readme_has_python_blocks():
 SLOW = ("register_agent",)
 """Blocks over a minute (a learned opponent per world on a paper track): run with ``-m slow``."""
 
-PARAMS = [pytest.param(i, marks=[pytest.mark.slow] if any(k in b for k in SLOW) else [], id=f"block{i}")
+PARAMS = [pytest.param(i, marks=([pytest.mark.slow] if any(k in b for k in SLOW) else [])
+                       + ([pytest.mark.paper_tracks] if "Austin" in b else []), id=f"block{i}")
           for i, b in enumerate(BLOCKS)]
 
 
 @pytest.mark.parametrize("index", PARAMS)
 def test_readme_block_runs_in_a_fresh_interpreter(index, tmp_path):
     block = BLOCKS[index]
-    if "Austin" in block and not os.environ.get("F1TENTH_H2H_TRACKS"):
-        pytest.skip("needs the paper tracks (F1TENTH_H2H_TRACKS)")
     prepare(block, tmp_path)
     script = tmp_path / f"readme_block{index}.py"
     script.write_text(block)

@@ -3,7 +3,6 @@ track-folder scenario sets, the one random sampler, and the RL ergonomics of the
 from __future__ import annotations
 
 import inspect
-import os
 import pydoc
 import re
 import warnings
@@ -106,8 +105,6 @@ def test_set_name_or_file_and_the_track_is_inferred(tmp_path, track):
 
 @pytest.mark.paper_tracks
 def test_paper_set_by_name():
-    if not os.environ.get("F1TENTH_H2H_TRACKS"):
-        pytest.skip("needs the paper tracks (F1TENTH_H2H_TRACKS)")
     env = gymnasium.make("f1tenth_h2h/H2H-v0", scenarios="austin_grid_v1")
     assert env.unwrapped.track.name == "Austin" and len(env.unwrapped.parallel.source) == 720
 

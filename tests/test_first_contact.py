@@ -147,8 +147,8 @@ def fresh_clone(dest: Path) -> Path:
 @pytest.mark.slow
 @pytest.mark.paper_tracks
 def test_fresh_clone_downloads_tracks_on_first_use(tmp_path, archive_server):
-    if not PAPER or shutil.which("git") is None or not (REPO / ".git").exists():
-        pytest.skip("needs the paper tracks (F1TENTH_H2H_TRACKS) to serve and a git checkout")
+    if shutil.which("git") is None or not (REPO / ".git").exists():
+        pytest.skip("needs a git checkout")
     clone = fresh_clone(tmp_path / "clone")
     env = {k: v for k, v in os.environ.items() if k != lookup.ENV_TRACKS}
     # the installed package runs the clone's recipe (the clone's own copy would recompile every numba kernel)

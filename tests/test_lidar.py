@@ -282,9 +282,7 @@ def test_bad_shapes_raise():
 
 @pytest.mark.paper_tracks
 def test_austin_sweep_equals_brute_force_from_free_space():
-    root = os.environ.get("F1TENTH_H2H_TRACKS")
-    if not root:
-        pytest.skip("F1TENTH_H2H_TRACKS is not set")
+    root = os.environ["F1TENTH_H2H_TRACKS"]
     from f1tenth_h2h.track.files import read_centerline_csv
     from f1tenth_h2h.track.occupancy import OccupancyMap
 

@@ -177,7 +177,6 @@ def test_rasterise_corridor_rejects_bad_widths():
 
 
 @pytest.mark.paper_tracks
-@pytest.mark.skipif(not PAPER, reason="set F1TENTH_H2H_TRACKS to the paper tracks folder")
 def test_austin_walls():
     occ = OccupancyMap.from_yaml(Path(PAPER) / "Austin" / "Austin_map.yaml")
     assert occ.shape == (2000, 2000) and occ.resolution == 0.08089
@@ -187,7 +186,6 @@ def test_austin_walls():
 
 
 @pytest.mark.paper_tracks
-@pytest.mark.skipif(not PAPER, reason="set F1TENTH_H2H_TRACKS to the paper tracks folder")
 def test_austin_gym_binarisation():
     """Austin is anti-aliased: the gym's rule (grey <= 128) is what the gym's scan
     simulator sees, and it has fewer wall pixels than map_server's grey <= 140."""

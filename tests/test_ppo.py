@@ -20,12 +20,7 @@ TRACK = "procedural:3"
 N_ENVS, N_STEPS = 4, 32
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)  # the test runs are tiny; more threads only spin
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

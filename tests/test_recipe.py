@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +12,6 @@ from f1tenth_h2h.errors import TrainingError
 from f1tenth_h2h.training.pipeline import PRESETS, STAGES, ablation_variants, get_preset, run_pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
-needs_tracks = pytest.mark.skipif(not os.environ.get("F1TENTH_H2H_TRACKS"),
-                                  reason="needs the paper tracks (F1TENTH_H2H_TRACKS)")
 
 
 def _recipe(out: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -23,7 +20,7 @@ def _recipe(out: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
 
 
-@needs_tracks
+@pytest.mark.slow
 @pytest.mark.paper_tracks
 def test_smoke_recipe_runs_every_stage_then_resumes(tmp_path):
     out = tmp_path / "run"

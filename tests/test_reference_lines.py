@@ -155,9 +155,7 @@ def test_width_shape_mismatch_raises():
 
 
 def load_paper_track(name: str) -> Track:
-    root = os.environ.get("F1TENTH_H2H_TRACKS")
-    if not root:
-        pytest.skip("F1TENTH_H2H_TRACKS is not set")
+    root = os.environ["F1TENTH_H2H_TRACKS"]  # callers are marked paper_tracks
     a = np.loadtxt(Path(root) / name / f"{name}_centerline.csv", delimiter=",")
     c = ClosedCurve(a[:, :2])
     keep = len(c.input_s)  # a repeated closing row would have been dropped
@@ -166,6 +164,7 @@ def load_paper_track(name: str) -> Track:
     return Track(name=name, centerline=c, width_left=wl, width_right=wr, occupancy=None)
 
 
+@pytest.mark.paper_tracks
 def test_austin_line_spacing():
     lines = make_reference_lines(load_paper_track("Austin"))
     for a, b in (("left", "center"), ("center", "right")):

@@ -345,9 +345,7 @@ def test_shipped_sets_load_with_counts(name):
 
 @pytest.mark.paper_tracks
 def test_shipped_lengths_match_paper_tracks():
-    root = os.environ.get("F1TENTH_H2H_TRACKS")
-    if not root:
-        pytest.skip("F1TENTH_H2H_TRACKS is not set")
+    root = os.environ["F1TENTH_H2H_TRACKS"]
     from f1tenth_h2h.track.files import read_centerline_csv
     from f1tenth_h2h.track.geometry import ClosedCurve
 

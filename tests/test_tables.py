@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 
@@ -14,7 +13,6 @@ from f1tenth_h2h.evaluation.tables import (
     write_table,
 )
 
-needs_tracks = pytest.mark.skipif(not os.environ.get("F1TENTH_H2H_TRACKS"), reason="F1TENTH_H2H_TRACKS is not set")
 
 
 def test_timed_trial_table_and_files(tmp_path):
@@ -26,7 +24,7 @@ def test_timed_trial_table_and_files(tmp_path):
     assert json.loads((tmp_path / "timed.json").read_text())["meta"]["agent"] == "pure_pursuit"
 
 
-@needs_tracks
+@pytest.mark.paper_tracks
 def test_head_to_head_and_unseen_tables_on_subsets(tmp_path):
     rows = head_to_head_table("pure_pursuit", ["Austin"], paper="expert", workers=1, limit=3, out_dir=tmp_path,
                               progress=False)

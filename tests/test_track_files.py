@@ -252,7 +252,6 @@ def test_write_track_dir_round_trip(tmp_path):
 
 
 @pytest.mark.paper_tracks
-@pytest.mark.skipif(not PAPER, reason="set F1TENTH_H2H_TRACKS to the paper tracks folder")
 @pytest.mark.parametrize("name, length", [("Austin", 421.1), ("Hockenheim", 359.9), ("MoscowRaceway", 322.8), ("Nuerburgring", 446.2)])
 def test_paper_tracks_load(name, length):
     track = load_track_dir(Path(PAPER) / name)

@@ -276,7 +276,6 @@ def test_pinned_archive_constants():
 
 
 @pytest.mark.paper_tracks
-@pytest.mark.skipif(not PAPER, reason="set F1TENTH_H2H_TRACKS to the paper tracks folder")
 def test_paper_tracks_via_env_match_manifest(monkeypatch):
     monkeypatch.setenv(lookup.ENV_TRACKS, PAPER)
     for name in lookup.PAPER_TRACKS:
