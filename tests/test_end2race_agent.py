@@ -33,7 +33,6 @@ def test_weights_and_card_ship_in_the_package():
     assert hashlib.sha256(WEIGHTS.read_bytes()).hexdigest() in text
 
 
-@pytest.mark.slow
 def test_shipped_weights_reproduce_the_card_on_its_check_subset():
     got = ship_racer.check_outcomes(WEIGHTS)
     want = _card_outcomes()

@@ -91,7 +91,6 @@ print(evaluate("pure_pursuit", scs, workers=2, batch_size=1, progress=False).sum
 '''
 
 
-@pytest.mark.slow
 def test_missing_main_guard_gets_a_hint(tmp_path):
     (tmp_path / "noguard.py").write_text(NO_GUARD)
     proc = subprocess.run([sys.executable, "noguard.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300)

@@ -261,7 +261,6 @@ def test_one_sided_walls_from_an_occupancy_grid_match_two_sided():
         np.testing.assert_allclose(one, exp, atol=TOL, rtol=0)
 
 
-@pytest.mark.slow
 def test_range_beyond_grid_reach_warns_and_stays_exact():
     walls = [[-100, 1, 100, 1], [-100, -1, 100, -1]]
     grid = SegmentGrid.build(np.array(walls, float), reach=2.0)

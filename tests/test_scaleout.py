@@ -131,7 +131,6 @@ def test_sharded_process_rollout_equals_local_shards(process_env, local_rollout)
     assert env.observation_space.shape == (181,) and rollout[0].shape == (6, 181)
 
 
-@pytest.mark.slow
 def test_sharded_ray_rollout_equals_process(ray_instance, process_env):
     env = ShardedVecEnv(TRACK, backend="ray", **ENV_ARGS)
     try:

@@ -24,7 +24,6 @@ def test_timed_trial_table_and_files(tmp_path):
     assert json.loads((tmp_path / "timed.json").read_text())["meta"]["agent"] == "pure_pursuit"
 
 
-@pytest.mark.slow
 @pytest.mark.paper_tracks
 def test_head_to_head_and_unseen_tables_on_subsets(tmp_path):
     rows = head_to_head_table("pure_pursuit", ["Austin"], paper="expert", workers=1, limit=3, out_dir=tmp_path,
