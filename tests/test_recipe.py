@@ -20,7 +20,6 @@ def _recipe(out: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
 
 
-@pytest.mark.slow
 @pytest.mark.paper_tracks
 def test_smoke_recipe_runs_every_stage_then_resumes(tmp_path):
     out = tmp_path / "run"
