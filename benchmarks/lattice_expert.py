@@ -23,7 +23,7 @@ PAPER_TRACKS = ("Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring")
 def time_act(track_name: str = "procedural:3", worlds: int = 40, repeats: int = 50) -> tuple[float, float]:
     """CPU µs per car-step for single ``act`` and for ``act_batch`` over ``worlds`` cars on the line."""
     from f1tenth_h2h.agents.lattice import LatticePlanner
-    from f1tenth_h2h.envs.observations import full_observations
+    from f1tenth_h2h.observations import full_observations
     from f1tenth_h2h.evaluation.timed_trial import PARKED
     from f1tenth_h2h.sim.simulator import SimConfig, Simulator
     from f1tenth_h2h.track import load_track

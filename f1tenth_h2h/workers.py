@@ -14,6 +14,8 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from f1tenth_h2h.errors import WorkerError
+
 PARENT_POLL_SECONDS = 0.5
 """How often a worker checks that the process that started it is still alive."""
 
@@ -83,7 +85,6 @@ def explain_broken_pool(err: BaseException) -> BaseException:
     """``err`` itself, or a `WorkerError` with `MAIN_GUARD_HINT` when it is a `BrokenProcessPool`."""
     from concurrent.futures.process import BrokenProcessPool
 
-    from f1tenth_h2h.errors import WorkerError
 
     if isinstance(err, BrokenProcessPool):
         hint = WorkerError(f"{MAIN_GUARD_HINT} ({type(err).__name__}: {err})")

@@ -13,7 +13,7 @@ from f1tenth_h2h.agents.base import (
     clip_action,
     validate_action,
 )
-from f1tenth_h2h.agents.observation import beam_angles, obs_to_vector
+from f1tenth_h2h.observations import beam_angles, obs_to_vector
 from f1tenth_h2h.agents.registry import list_agents, make_agent, register_agent
 
 __all__ = [

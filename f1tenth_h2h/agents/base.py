@@ -1,7 +1,7 @@
 """The driving protocol every agent follows, action checks, and a fault-catching wrapper.
 
 An agent is anything with ``reset(seed=None)`` and ``act(obs) -> (steer, speed)``
-(see :mod:`f1tenth_h2h.agents.observation` for ``obs``). It may add a batched path,
+(see :mod:`f1tenth_h2h.observations` for ``obs``). It may add a batched path,
 ``act_batch(obs_batch) -> (K, 2)``, and set ``batched = True``. Actions are
 ``(steer [rad], speed [m/s])`` within ``±STEER_LIMIT`` and ``[SPEED_MIN, SPEED_MAX]``.
 """

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from f1tenth_h2h.agents.base import agent_name, validate_action
-from f1tenth_h2h.agents.observation import beam_angles
+from f1tenth_h2h.observations import beam_angles
 from f1tenth_h2h.errors import AgentError
 
 
@@ -53,7 +53,7 @@ def corridor_segments(half_width: float = 1.1, length: float = 60.0) -> np.ndarr
 def synthetic_observation(segments: np.ndarray, pose: np.ndarray, speed: float, n_beams: int,
                           *, fov: float = 2.0 * math.pi, layout: str = "circle",
                           frenet: tuple[float, float] | None = None) -> dict:
-    """A full per-car observation dict (see :mod:`~f1tenth_h2h.agents.observation`) at ``pose``.
+    """A full per-car observation dict (see :mod:`~f1tenth_h2h.observations`) at ``pose``.
 
     ``frenet`` defaults to ``(x, y)``, which is exact for :func:`corridor_segments`.
     """

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from f1tenth_h2h.agents.base import SPEED_MAX, SPEED_MIN, STEER_LIMIT
-from f1tenth_h2h.agents.observation import scan_angles
+from f1tenth_h2h.observations import scan_angles
 from f1tenth_h2h.errors import AgentError
 
 

@@ -3,7 +3,7 @@
 Policy input conventions (``K`` = batch of worlds):
 
 * **Flat vector** (End2Race checkpoints, TorchScript, ONNX, and SB3 models with a 1-D
-  ``Box`` observation space): :func:`~f1tenth_h2h.agents.observation.obs_to_vector`,
+  ``Box`` observation space): :func:`~f1tenth_h2h.observations.obs_to_vector`,
   i.e. ``n_beams`` ranges in metres (default 180 = every 8th of 1440) then the own
   speed in m/s, float32 ``(K, n_beams + 1)``. ``n_beams`` is taken from the
   checkpoint's network config, the SB3 observation space, else a TorchScript module's
@@ -39,7 +39,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from f1tenth_h2h.agents.observation import VECTOR_BEAMS, obs_to_vector
+from f1tenth_h2h.observations import VECTOR_BEAMS, obs_to_vector
 from f1tenth_h2h.errors import AgentError
 
 _LOADERS: dict[str, Callable[..., Any]] = {}

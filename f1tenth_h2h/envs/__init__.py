@@ -1,7 +1,7 @@
 """Head-to-head environments: PettingZoo ParallelEnv, gymnasium env, SB3 VecEnv.
 
-Names load on first use, so importing `f1tenth_h2h.envs.observations` (which agents
-do) does not pull in the simulator, PettingZoo or Stable-Baselines3.
+Names load on first use, so importing `f1tenth_h2h.envs` (or its spaces module
+`f1tenth_h2h.envs.observations`) does not pull in the simulator, PettingZoo or Stable-Baselines3.
 """
 from __future__ import annotations
 

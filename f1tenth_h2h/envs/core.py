@@ -3,24 +3,30 @@ and the VecEnv.
 
 It owns one `Simulator` (N worlds × 2 cars), places the cars from scenarios, tracks
 each car's Frenet position and its unwrapped progress along the centerline, and turns
-simulator output into rewards, terminations, truncations and episode outcomes. The
-three env classes only translate this to their APIs, so they cannot disagree.
+simulator output into rewards, terminations, truncations and episode outcomes. Given an
+`OpponentPool` it also drives the opponents (`HeadToHeadWorlds.step_ego`), so the
+gymnasium env, the VecEnv and the evaluation share one opponent step. The three env
+classes only translate this to their APIs, so they cannot disagree.
 """
 from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from f1tenth_h2h.envs.observations import full_observations
+from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.outcomes import episode_outcome
 from f1tenth_h2h.envs.rewards import RewardConfig
-from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.errors import EnvError, ScenarioError
+from f1tenth_h2h.observations import full_observations, select
+from f1tenth_h2h.scenarios.scenario import initial_frenet
 from f1tenth_h2h.sim import dynamics
+from f1tenth_h2h.sim.collisions import car_corners, rectangles_touch
 from f1tenth_h2h.sim.params import LENGTH, WIDTH
 from f1tenth_h2h.sim.simulator import COLLISION_KINDS, N_CARS, NO_COLLISION, SimConfig, Simulator
+from f1tenth_h2h.track.lookup import names_track
 
 EGO, OPPONENT = 0, 1
 FRENET_WINDOW = 6.0
@@ -45,9 +51,6 @@ def start_poses(track, scenario) -> np.ndarray:
         ScenarioError: a scenario of another track, or one that does not fit the lap
             (`f1tenth_h2h.scenarios.initial_frenet`: ``s0`` beyond it, ``|Δs0| >= L/2``).
     """
-    from f1tenth_h2h.scenarios.scenario import initial_frenet
-    from f1tenth_h2h.track.lookup import names_track
-
     if not names_track(scenario.track, track):
         raise ScenarioError(
             f"scenario {scenario.scenario_id or scenario} is for track {scenario.track!r}, "
@@ -60,8 +63,6 @@ def start_poses(track, scenario) -> np.ndarray:
 def check_apart(poses: np.ndarray, dims: np.ndarray, scenario) -> None:
     """Refuse start poses ``(2, 3)`` whose footprints (``dims (2, 2)`` length, width) touch:
     the first step would count a collision neither car made (e.g. ``Δs0 = 0`` on one line)."""
-    from f1tenth_h2h.sim.collisions import car_corners, rectangles_touch
-
     corners = np.zeros((1, 2, 4, 2))
     car_corners(np.ascontiguousarray(poses[None], dtype=np.float64), np.ascontiguousarray(dims[None]), corners)
     if rectangles_touch(corners[0, 0], corners[0, 1]):
@@ -105,6 +106,9 @@ class HeadToHeadWorlds:
         seed: seeds the simulator's noise.
         duration: episode length in seconds for every scenario, instead of each
             scenario's own ``duration`` (``None``).
+        opponents: the `OpponentPool` that drives the opponent seats in `step_ego` (and is
+            reset with each world); ``None`` when both cars are driven from outside. An env
+            may set the ``opponents`` attribute after construction.
     """
 
     def __init__(
@@ -117,6 +121,7 @@ class HeadToHeadWorlds:
         reward: RewardConfig | None = None,
         seed: int | None = None,
         duration: float | None = None,
+        opponents: OpponentPool | None = None,
     ) -> None:
         if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
             raise ValueError(f"duration: expected a positive number of seconds or None, got {duration!r}")
@@ -138,6 +143,10 @@ class HeadToHeadWorlds:
         self._start_cache: OrderedDict[Any, np.ndarray] = OrderedDict()
         # the largest footprint of either seat over all worlds (parameters may be randomised)
         self._car_dims = self.sim.params[..., [LENGTH, WIDTH]].max(axis=0)
+        self.opponents = opponents
+        self._obs: dict[str, np.ndarray] | None = None  # the latest observations, what the opponents act on
+        self.actions = np.zeros((n_worlds, N_CARS, 2))
+        """The ``(N, 2, 2)`` commands of the latest `step_ego` (reused from step to step)."""
 
     @property
     def config(self) -> SimConfig:
@@ -145,10 +154,14 @@ class HeadToHeadWorlds:
 
     # ---------------------------------------------------------------- reset
     def reset_worlds(self, worlds, scenarios, seed: int | None = None) -> dict[str, np.ndarray]:
-        """Start the given scenarios in the given worlds; returns all worlds' observations."""
+        """Start the given scenarios in the given worlds (and their opponents, with each
+        scenario's seed); returns all worlds' observations."""
         worlds = np.asarray(worlds, dtype=np.intp).ravel()
         if len(worlds) != len(scenarios):
             raise ValueError(f"{len(worlds)} worlds but {len(scenarios)} scenarios")
+        if self.opponents is not None:
+            for w, sc in zip(worlds, scenarios):
+                self.opponents.reset(sc, world=int(w), seed=sc.seed)
         poses = np.stack([self._start_poses(sc) for sc in scenarios])
         speeds = np.array([[sc.ego_speed0, sc.opp_speed0] for sc in scenarios], dtype=float)
         self._collision = self.sim.reset(poses, speeds, worlds=worlds, seed=seed).collision
@@ -166,7 +179,8 @@ class HeadToHeadWorlds:
         st.s[worlds] = s
         self._frenet[worlds, :, 0] = s
         self._frenet[worlds, :, 1] = d
-        return self.observations()
+        self._obs = self.observations()
+        return self._obs
 
     def _start_poses(self, scenario) -> np.ndarray:
         key = (scenario.s0, scenario.delta_s0, scenario.ego_line, scenario.r_opp, scenario.track)
@@ -219,7 +233,37 @@ class HeadToHeadWorlds:
         outcomes: list[dict | None] = [None] * self.n_worlds
         for w in np.flatnonzero(terminated | truncated):
             outcomes[w] = self.outcome(w, fault=faults[w] if faults else None)
-        return self.observations(), rewards, terminated, truncated, outcomes
+        self._obs = self.observations()
+        return self._obs, rewards, terminated, truncated, outcomes
+
+    def step_ego(self, ego_actions: np.ndarray, *, active: np.ndarray | None = None,
+                 before_step: Callable[[np.ndarray], None] | None = None):
+        """Drive the opponents on the latest observations, then advance all worlds one step.
+
+        Args:
+            ego_actions: ``(N, 2)`` ego commands.
+            active: ``(N,)`` mask of worlds whose episode still counts; the others get zero
+                commands and no opponent faults (the evaluation's finished worlds).
+            before_step: called with the ``(N, 2, 2)`` commands about to be simulated; it
+                may change them in place.
+
+        Returns:
+            What `step` returns. A faulty opponent (raised, NaN, too slow) drives ``(0, 0)``
+            and ends its world's episode as ``opponent_fault``.
+        """
+        if self.opponents is None:
+            raise EnvError("step_ego: these worlds have no opponents (opponents=None); use step()")
+        if self._obs is None:
+            raise EnvError("step_ego: reset_worlds() first, the opponents act on the latest observations")
+        actions = self.actions
+        actions[:, EGO] = ego_actions
+        actions[:, OPPONENT], faults = self.opponents.act(self.scenarios, select(self._obs, (slice(None), OPPONENT)))
+        if active is not None:
+            actions[~active] = 0.0
+            faults = [f if a else None for f, a in zip(faults, active)]
+        if before_step is not None:
+            before_step(actions)
+        return self.step(actions, faults=faults)
 
     def step_infos(self, worlds: np.ndarray | None = None) -> list[dict[str, float]]:
         """Per-step info of each world (all by default): progress of both cars, gap, time.

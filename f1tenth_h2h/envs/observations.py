@@ -1,7 +1,7 @@
-"""Per-car observations and their spaces: the one place their layout is defined.
+"""The gym spaces of observations and actions, and the env's action check.
 
-Agents and policies read observations through these helpers, so the dict layout and
-the flat End2Race view cannot drift apart between the env and the driving code.
+The observations themselves (keys, the batched dict, the flat End2Race view) are defined
+in `f1tenth_h2h.observations`, below agents and policies; this module adds their spaces.
 """
 from __future__ import annotations
 
@@ -10,9 +10,7 @@ from gymnasium import spaces
 
 from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
-
-OBS_KEYS = ("scan", "speed", "pose", "velocity", "yaw_rate", "steer", "frenet")
-"""Keys of a full observation; see `observation_space` for shapes and units."""
+from f1tenth_h2h.observations import flat_observation  # noqa: F401 (re-exported: training.dataset reads it here)
 
 VIEWS = ("full", "end2race")
 
@@ -104,42 +102,3 @@ def observation_space(n_beams: int, range_max: float, track_length: float, view:
             "frenet": spaces.Box(np.array([0.0, -inf], f32), np.array([track_length, inf], f32), dtype=f32),
         }
     )
-
-
-def full_observations(state: np.ndarray, scans: np.ndarray, frenet: np.ndarray) -> dict[str, np.ndarray]:
-    """Batched full observations, every array with leading shape ``(N, 2)``.
-
-    Args:
-        state: ``(N, 2, 7)`` simulator states.
-        scans: ``(N, 2, B)`` float32 ranges.
-        frenet: ``(N, 2, 2)`` ``(s, d)`` on the centerline.
-    """
-    from f1tenth_h2h.sim import dynamics as d
-
-    v, yaw, beta = state[..., d.V], state[..., d.YAW], state[..., d.BETA]
-    f32 = np.float32
-    return {
-        "scan": scans.astype(f32, copy=True),
-        "speed": v[..., None].astype(f32),
-        "pose": state[..., [d.X, d.Y, d.YAW]].astype(f32),
-        "velocity": np.stack([v * np.cos(yaw + beta), v * np.sin(yaw + beta)], axis=-1).astype(f32),
-        "yaw_rate": state[..., d.YAW_RATE, None].astype(f32),
-        "steer": np.clip(state[..., d.DELTA, None], -STEER_LIMIT, STEER_LIMIT).astype(f32),
-        "frenet": frenet.astype(f32),
-    }
-
-
-def flat_observation(obs: dict[str, np.ndarray], beam_stride: int = 1) -> np.ndarray:
-    """The End2Race input: every ``beam_stride``-th beam followed by own speed.
-
-    Works on one car (``scan`` shape ``(B,)``) or a batch (``(..., B)``); returns
-    float32 ``(..., B // beam_stride + 1)``.
-    """
-    scan = np.asarray(obs["scan"], dtype=np.float32)[..., ::beam_stride]
-    speed = np.asarray(obs["speed"], dtype=np.float32).reshape(scan.shape[:-1] + (1,))
-    return np.concatenate([scan, speed], axis=-1)
-
-
-def select(obs: dict[str, np.ndarray], index) -> dict[str, np.ndarray]:
-    """The observation of one car (or a sub-batch) out of a batched observation dict."""
-    return {k: v[index] for k, v in obs.items()}

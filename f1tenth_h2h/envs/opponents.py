@@ -13,9 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from f1tenth_h2h.agents import SafeAgent, make_agent
 from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT, check_step_timeout
-from f1tenth_h2h.envs.observations import select
-from f1tenth_h2h.errors import ScenarioParameterWarning
+from f1tenth_h2h.agents.context import agent_context
+from f1tenth_h2h.agents.registry import declined_kwargs
+from f1tenth_h2h.errors import AgentError, ScenarioParameterWarning
+from f1tenth_h2h.observations import select
 
 _WARNED: set[tuple[str, str]] = set()
 """(agent, parameter) pairs already warned about in this process: each is said once."""
@@ -49,8 +52,6 @@ class OpponentPool:
 
     def __init__(self, track, sim_config, opponent: Any = None, opponent_kwargs: dict | None = None, *,
                  step_timeout: float | None = DEFAULT_STEP_TIMEOUT) -> None:
-        from f1tenth_h2h.errors import AgentError
-
         if opponent is not None and not isinstance(opponent, str) and not callable(opponent):
             raise AgentError(f"opponent: expected an agent name, 'module:Class' string, class or factory, "
                              f"got {type(opponent).__name__}")
@@ -71,20 +72,10 @@ class OpponentPool:
         return self.opponent if self.opponent is not None else scenario.opponent
 
     def _build(self, scenario):
-        from f1tenth_h2h.agents import SafeAgent, make_agent
-
         spec = self.spec_for(scenario)
         warn_unhonoured(spec, scenario, given=self.opponent_kwargs)
-        context = dict(
-            track=self.track,
-            lidar=self.sim_config.lidar,
-            beam_stride=self.sim_config.beam_stride,
-            control_dt=self.sim_config.control_dt,
-            line=scenario.r_opp,
-            speed_scale=scenario.alpha_opp,
-            speed_cap=scenario.opponent_speed_cap,
-            seed=scenario.seed,
-        )
+        context = agent_context(self.track, self.sim_config, line=scenario.r_opp, speed_scale=scenario.alpha_opp,
+                                speed_cap=scenario.opponent_speed_cap, seed=scenario.seed)
         agent = make_agent(spec, **{**context, **self.opponent_kwargs})
         return SafeAgent(agent, role="opponent", step_timeout=self.step_timeout)
 
@@ -94,8 +85,6 @@ class OpponentPool:
         An opponent whose constructor raises becomes an `UnbuiltOpponent`: its scenarios end
         as ``opponent_fault`` at their first step, and the other worlds run on.
         """
-        from f1tenth_h2h.errors import AgentError
-
         key = (spec_label(self.spec_for(scenario)), *opponent_key(scenario)[1:])
         if key in self._shared:
             return self._shared[key]
@@ -176,8 +165,6 @@ def warn_unhonoured(spec: Any, scenario, given: dict | None = None) -> list[str]
 
     Per-α results of such an opponent are all the same opponent, whatever they say.
     """
-    from f1tenth_h2h.agents.registry import declined_kwargs
-
     wanted = []
     if abs(float(scenario.alpha_opp) - 1.0) > 1e-12:
         wanted.append("speed_scale")

@@ -9,18 +9,12 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
-from f1tenth_h2h.envs.observations import (
-    VIEWS,
-    NormalizedActions,
-    action_space,
-    check_action,
-    flat_observation,
-    observation_space,
-    select,
-)
+from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, check_action, observation_space
+from f1tenth_h2h.envs.rendering import Renderer, hud_from_worlds
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.envs.scenario_source import ScenarioSource, as_scenario, resolve_track_and_scenarios
 from f1tenth_h2h.errors import EnvError
+from f1tenth_h2h.observations import flat_observation, select
 from f1tenth_h2h.sim import dynamics
 from f1tenth_h2h.sim.simulator import SimConfig
 
@@ -146,7 +140,7 @@ class H2HParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (len(AGENTS) * dynamics.STATE_DIM,), dtype=np.float32)
         self._np_random, _ = seeding.np_random(None)
         self._renderer = None
-        self._actions = np.zeros((1, 2, 2))
+        self._actions = self.worlds.actions
         self.scenario = None
 
     def observation_space(self, agent: str):
@@ -185,12 +179,26 @@ class H2HParallelEnv(ParallelEnv):
     def advance(self, actions: dict[str, np.ndarray], opponent_fault: str | None = None):
         """`step` with physical (steer rad, speed m/s) actions, optionally ending the episode
         because the opponent failed."""
-        if not self.agents:
-            raise EnvError("step() called before reset() or after the episode ended; call reset() first")
+        self._check_running()
         for i, a in enumerate(AGENTS):
             self._actions[0, i] = check_action(actions[a], (2,), f"action of {a!r}")
         faults = [opponent_fault] if opponent_fault is not None else None
-        obs, rew, term, trunc, outcomes = self.worlds.step(self._actions, faults=faults)
+        return self._report(self.worlds.step(self._actions, faults=faults))
+
+    def advance_ego(self, action: np.ndarray):
+        """`step` with the ego's physical action only: the worlds' `OpponentPool` drives the
+        opponent (`HeadToHeadWorlds.step_ego`), as in `H2HEnv`."""
+        self._check_running()
+        ego = check_action(action, (2,), "action of 'ego'")
+        return self._report(self.worlds.step_ego(ego[None]))
+
+    def _check_running(self) -> None:
+        if not self.agents:
+            raise EnvError("step() called before reset() or after the episode ended; call reset() first")
+
+    def _report(self, result):
+        """The PettingZoo step return of the worlds' step ``result``."""
+        obs, rew, term, trunc, outcomes = result
         observations = self._observe(obs)
         rewards = {a: float(rew[0, i]) for i, a in enumerate(AGENTS)}
         terminations = {a: bool(term[0]) for a in AGENTS}
@@ -223,8 +231,6 @@ class H2HParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        from f1tenth_h2h.envs.rendering import Renderer, hud_from_worlds
-
         if self._renderer is None:
             self._renderer = Renderer(self.track, mode=self.render_mode, **self.render_options)
         hud = hud_from_worlds(self.worlds, 0, outcome=self._outcome)

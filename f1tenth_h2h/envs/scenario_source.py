@@ -12,6 +12,10 @@ from typing import Any
 import numpy as np
 
 from f1tenth_h2h.errors import ScenarioError
+from f1tenth_h2h.scenarios import Scenario, load_scenario_set
+from f1tenth_h2h.scenarios.sampler import ScenarioSampler
+from f1tenth_h2h.scenarios.scenario_set import check_scenarios
+from f1tenth_h2h.track.lookup import names_track, resolve_track
 
 DEFAULT_TRACK = "procedural:0"
 """The track of an env given neither ``track`` nor ``scenarios``."""
@@ -20,8 +24,6 @@ DEFAULT_TRACK = "procedural:0"
 def load_scenarios(scenarios: Any) -> Any:
     """``scenarios`` as a `ScenarioSet` or list: a set name (``"austin_grid_v1"``) or JSON path is loaded."""
     if isinstance(scenarios, (str, os.PathLike)):
-        from f1tenth_h2h.scenarios import load_scenario_set
-
         return load_scenario_set(scenarios)
     if hasattr(scenarios, "s0"):  # one Scenario
         return [scenarios]
@@ -37,8 +39,6 @@ def resolve_track_and_scenarios(track: Any, scenarios: Any) -> tuple[Any, Any]:
     Raises:
         ScenarioError: ``track=None`` with scenarios on several tracks.
     """
-    from f1tenth_h2h.track.lookup import resolve_track
-
     scenarios = load_scenarios(scenarios) if scenarios is not None else None
     if track is None:
         if scenarios is None:
@@ -56,8 +56,6 @@ def resolve_track_and_scenarios(track: Any, scenarios: Any) -> tuple[Any, Any]:
 
 def as_scenario(value: Any, what: str = "scenario"):
     """A `Scenario` from a Scenario or a dict of its fields (``Scenario.from_dict``)."""
-    from f1tenth_h2h.scenarios import Scenario
-
     if isinstance(value, Scenario):
         return value
     if isinstance(value, dict):
@@ -79,9 +77,6 @@ class ScenarioSource:
     """
 
     def __init__(self, track, scenarios: Any = None, *, shuffle: bool = False) -> None:
-        from f1tenth_h2h.scenarios.sampler import ScenarioSampler
-        from f1tenth_h2h.track.lookup import names_track
-
         self.track = track
         self.shuffle = shuffle
         self.sampler = ScenarioSampler([track.name], track_lengths={track.name: track.length},
@@ -89,8 +84,6 @@ class ScenarioSource:
         if scenarios is None:
             self.scenarios = None
         else:
-            from f1tenth_h2h.scenarios.scenario_set import check_scenarios
-
             if hasattr(scenarios, "s0"):
                 scenarios = [scenarios]
             scenarios = load_scenarios(scenarios)

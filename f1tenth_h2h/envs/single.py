@@ -59,7 +59,8 @@ class H2HEnv(gymnasium.Env):
         self.action_space = self.action_map.space if self.action_map else self.parallel.action_space("ego")
         self.render_mode = render_mode
         self.opponents = OpponentPool(self.parallel.track, self.parallel.worlds.config, opponent, opponent_kwargs)
-        self._opp_obs: dict[str, np.ndarray] | None = None
+        self.parallel.worlds.opponents = self.opponents  # the engine drives (and resets) the opponent
+        self._started = False
 
     @property
     def track(self):
@@ -69,24 +70,14 @@ class H2HEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         obs, infos = self.parallel.reset(seed=seed, options=options)
-        scenario = self.parallel.scenario
-        self.opponents.reset(scenario, seed=scenario.seed)
-        self._opp_obs = self._opponent_observation()
+        self._started = True
         return obs["ego"], infos["ego"]
 
-    def _opponent_observation(self) -> dict[str, np.ndarray]:
-        obs = self.parallel.worlds.observations()
-        return {k: v[:, 1] for k, v in obs.items()}
-
     def step(self, action):
-        if self._opp_obs is None:
+        if not self._started:
             raise EnvError("step() called before reset(); call reset() first")
-        scenario = self.parallel.scenario
-        opp_action, faults = self.opponents.act([scenario], self._opp_obs)  # (0, 0) if it failed
         action = self.action_map(action) if self.action_map is not None else np.asarray(action, dtype=np.float64)
-        actions = {"ego": action, "opponent": opp_action[0]}
-        obs, rew, term, trunc, infos = self.parallel.advance(actions, opponent_fault=faults[0])
-        self._opp_obs = self._opponent_observation()
+        obs, rew, term, trunc, infos = self.parallel.advance_ego(action)
         return obs["ego"], rew["ego"], term["ego"], trunc["ego"], infos["ego"]
 
     def render(self):

@@ -13,12 +13,13 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1tenth_h2h.envs.core import HeadToHeadWorlds
-from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, check_action, flat_observation, observation_space
+from f1tenth_h2h.envs.observations import VIEWS, NormalizedActions, action_space, check_action, observation_space
 from f1tenth_h2h.envs.opponents import OpponentPool
 from f1tenth_h2h.envs.parallel import env_sim_config, final_info
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.envs.scenario_source import ScenarioSource, resolve_track_and_scenarios
 from f1tenth_h2h.errors import EnvError
+from f1tenth_h2h.observations import flat_observation
 from f1tenth_h2h.sim.simulator import SimConfig
 
 
@@ -69,15 +70,15 @@ class H2HVecEnv(VecEnv):
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         self.track, scenarios = resolve_track_and_scenarios(track, scenarios)
         cfg = env_sim_config(sim_config, beam_stride, default_stride=8)
+        self.opponents = OpponentPool(self.track, cfg, opponent, opponent_kwargs)
         self.worlds = HeadToHeadWorlds(self.track, n_envs, sim_config=cfg, params=params, reward=reward,
-                                       duration=duration)
+                                       duration=duration, opponents=self.opponents)
         self.view = view
         self.render_mode = None
         self.source = ScenarioSource(self.track, scenarios, shuffle=shuffle)
-        self.opponents = OpponentPool(self.track, cfg, opponent, opponent_kwargs)
         self.action_map = NormalizedActions(v_max) if normalize_actions else None
         self._np_random, _ = seeding.np_random(seed)
-        self._actions = np.zeros((n_envs, 2, 2))
+        self._actions = self.worlds.actions  # the ego column is written here, the engine fills the opponent's
         self._obs: dict[str, np.ndarray] | None = None
         self._joint_start: dict[str, Any] | None = None  # what the latest start of all worlds began from
         space = observation_space(cfg.n_beams, cfg.lidar.range_max, self.track.length, view)
@@ -102,9 +103,7 @@ class H2HVecEnv(VecEnv):
 
     def step_wait(self):
         w = self.worlds
-        opp_obs = {k: v[:, 1] for k, v in self._obs.items()}
-        self._actions[:, 1], faults = self.opponents.act(w.scenarios, opp_obs)  # (0, 0) where faulty
-        obs, rew, term, trunc, outcomes = w.step(self._actions, faults=faults)
+        obs, rew, term, trunc, outcomes = w.step_ego(self._actions[:, 0])  # a faulty opponent drives (0, 0)
         self._obs = obs
         self._joint_start = None  # the worlds have moved on from it
         dones = term | trunc
@@ -162,8 +161,6 @@ class H2HVecEnv(VecEnv):
         chosen = chosen or {}
         drawn = iter(self.source.take(sum(int(i) not in chosen for i in idx), self._np_random))
         scenarios = [chosen[int(i)] if int(i) in chosen else next(drawn) for i in idx]
-        for i, sc in zip(idx, scenarios):
-            self.opponents.reset(sc, world=int(i), seed=sc.seed)
         noise_seed = int(self._np_random.integers(2**31))
         self._obs = self.worlds.reset_worlds(idx, scenarios, seed=noise_seed)
         for i, sc in zip(idx, scenarios):

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any, Callable, Iterator, Sequence
 
-from f1tenth_h2h.errors import EvaluationError, F1TenthH2HError  # noqa: F401 (re-exported: raised by evaluate)
+from f1tenth_h2h.agents.base import set_call_clock
+from f1tenth_h2h.errors import EvaluationError, F1TenthH2HError, WorkerError  # noqa: F401 (re-exported: raised by evaluate)
 from f1tenth_h2h.workers import (  # noqa: F401
     MAIN_GUARD_HINT, RAY_INSTALL_HINT, import_ray, init_ray, process_pool, share_cores)
 
@@ -158,7 +159,6 @@ class _Worker:
         try:
             _, result, error, text = self.conn.recv()
         except (EOFError, OSError) as err:  # the worker died mid-task (a script without a main guard, memory)
-            from f1tenth_h2h.errors import WorkerError
 
             dead = WorkerError(f"{MAIN_GUARD_HINT} (worker pid {self.process.pid} died: {err!r})")
             dead.__cause__ = err
@@ -169,7 +169,6 @@ class _Worker:
         index, self.task = self.task, None
         self.process.join(1.0)
         text = f"worker pid {self.process.pid} died with exit code {self.process.exitcode} while running it"
-        from f1tenth_h2h.errors import WorkerError
 
         return ChunkOutcome(index, error=WorkerError(f"{MAIN_GUARD_HINT} ({text})"), traceback=text)
 
@@ -197,8 +196,6 @@ class _Worker:
 
 def _worker_main(conn, clock, threads: int, parent_pid: int) -> None:
     """A `ProcessBackend` worker: run ``(index, fn, args)`` tasks from ``conn`` until ``None``."""
-    from f1tenth_h2h.agents.base import set_call_clock
-
     share_cores(threads, parent_pid)
     set_call_clock(clock)
     while True:

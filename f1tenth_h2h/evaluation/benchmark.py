@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from f1tenth_h2h.errors import AgentError
 from f1tenth_h2h.evaluation.report import AgentSpec, Table, comparison_tables, describe_table, write_report
 from f1tenth_h2h.evaluation.tables import NOVEL_TRACKS, PAPER_TRACKS
 
@@ -67,7 +68,6 @@ def benchmark(
     Returns:
         table name -> `Table` (its ``markdown`` is what the CLI prints).
     """
-    from f1tenth_h2h.errors import AgentError
     from f1tenth_h2h.evaluation.head_to_head import agent_label
     from f1tenth_h2h.evaluation.tables import PAPER_H2H
 

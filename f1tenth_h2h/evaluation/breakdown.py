@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.envs.outcomes import CAR_LENGTH
 
 PHASES = ("first_second", "wall", "behind", "alongside", "ahead", "diverged")
@@ -103,8 +104,6 @@ def write_breakdown_report(records_dir: str | os.PathLike, out: str | os.PathLik
     ``records_dir`` is a report's ``records/`` folder (``<agent>/<track>_<grid|ftg>.csv``,
     as `f1tenth_h2h.evaluation.report.comparison_tables` writes it).
     """
-    from f1tenth_h2h.atomic import atomic_write
-
     records_dir = Path(records_dir)
     parts = ["# Where each policy fails\n",
              "Head-to-head cells broken down by opponent line × speed scale, and collisions by phase: "

@@ -5,13 +5,14 @@ from pathlib import Path
 
 import numpy as np
 
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.envs.parallel import H2HParallelEnv
+from f1tenth_h2h.envs.rendering import save_animation
+from f1tenth_h2h.scenarios import Scenario
+
 
 def demo_race(track: str = "procedural:7", out: str | Path = "demo.gif", seconds: float = 8.0, seed: int = 0) -> Path:
     """Race a full-speed Pure Pursuit ego against a 60 % Pure Pursuit opponent and save a GIF."""
-    from f1tenth_h2h.agents import make_agent
-    from f1tenth_h2h.envs.parallel import H2HParallelEnv
-    from f1tenth_h2h.envs.rendering import save_animation
-    from f1tenth_h2h.scenarios import Scenario
     from tqdm import tqdm
 
     env = H2HParallelEnv(track=track, render_mode="rgb_array")

@@ -6,6 +6,11 @@ from typing import Any
 
 import numpy as np
 
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.agents.context import agent_context
+from f1tenth_h2h.envs.single import H2HEnv
+from f1tenth_h2h.sim.simulator import SimConfig
+
 
 def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 2, sim_config=None,
                 ego_kwargs: dict | None = None, render_options: dict | None = None) -> dict[str, Any]:
@@ -18,33 +23,23 @@ def run_episode(ego: Any, scenario, *, render: bool = False, frame_every: int = 
         ``outcome`` (the final info dict), ``ego`` and ``opponent`` ``(T, 7)``
         trajectories, and with ``render=True`` a list of ``frames``.
     """
-    from f1tenth_h2h.agents import make_agent
-    from f1tenth_h2h.envs.opponents import OpponentPool
-    from f1tenth_h2h.envs.parallel import H2HParallelEnv
-
-    env = H2HParallelEnv(track=scenario.track, sim_config=sim_config, render_mode="rgb_array" if render else None,
-                         render_options=render_options)
-    cfg = env.worlds.config
-    agent = make_agent(ego, track=env.track, lidar=cfg.lidar, beam_stride=cfg.beam_stride,
-                       control_dt=cfg.control_dt, line="center", **(ego_kwargs or {}))
+    env = H2HEnv(track=scenario.track, view="full", sim_config=sim_config or SimConfig(),
+                 render_mode="rgb_array" if render else None, render_options=render_options)
+    agent = make_agent(ego, **agent_context(env.track, env.parallel.worlds.config, line="center", **(ego_kwargs or {})))
     agent.reset(seed=scenario.seed)
-    pool = OpponentPool(env.track, cfg)
-    pool.reset(scenario, seed=scenario.seed)
     obs, _ = env.reset(seed=scenario.seed, options={"scenario": scenario})
-    states = [env.worlds.sim.state[0].copy()]
+    sim = env.parallel.worlds.sim
+    states = [sim.state[0].copy()]
     frames = [env.render()] if render else []
     info: dict = {}
-    step = 0
-    while env.agents:
-        opp_obs = {k: v[None] for k, v in obs["opponent"].items()}
-        opp_action, faults = pool.act([scenario], opp_obs)
-        obs, _, _, _, infos = env.advance({"ego": np.asarray(agent.act(obs["ego"])), "opponent": opp_action[0]},
-                                          opponent_fault=faults[0])
-        states.append(env.worlds.sim.state[0].copy())
+    step, over = 0, False
+    while not over:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        over = terminated or truncated
+        states.append(sim.state[0].copy())
         step += 1
-        if render and (step % frame_every == 0 or not env.agents):
+        if render and (step % frame_every == 0 or over):
             frames.append(env.render())
-        info = infos["ego"]
     traj = np.array(states)
     return {"outcome": info, "ego": traj[:, 0], "opponent": traj[:, 1], "frames": frames, "track": env.track}
 

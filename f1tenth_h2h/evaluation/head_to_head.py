@@ -6,15 +6,25 @@ own episode (outcome ``opponent_fault``); the run goes on.
 """
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT, act_batch, agent_name, check_step_timeout, validate_action
+from f1tenth_h2h.agents.context import agent_context
+from f1tenth_h2h.envs.core import EGO, HeadToHeadWorlds
+from f1tenth_h2h.envs.opponents import OpponentPool, warn_unhonoured
+from f1tenth_h2h.envs.outcomes import episode_outcome
 from f1tenth_h2h.errors import F1TenthH2HError, ScenarioError, WorkerError
 from f1tenth_h2h.evaluation.metrics import aggregate, markdown_table, write_csv
+from f1tenth_h2h.observations import select
+from f1tenth_h2h.scenarios.scenario_set import check_scenarios
+from f1tenth_h2h.sim.simulator import SimConfig
+from f1tenth_h2h.track.lookup import load_track
 
 STUCK_FACTOR = 2.0
 """The process backend kills a worker whose opponent call has run this many times the
@@ -50,12 +60,7 @@ class EvaluationResult:
 
 def make_ego_agents(ego: Any, n: int, track, sim_config, **kwargs) -> list:
     """One ego agent for all ``n`` worlds if it is batched, else one per world."""
-    import copy
-
-    from f1tenth_h2h.agents import make_agent
-
-    context = dict(track=track, lidar=sim_config.lidar, beam_stride=sim_config.beam_stride,
-                   control_dt=sim_config.control_dt, line="center", **kwargs)
+    context = agent_context(track, sim_config, line="center", **kwargs)
     first = make_agent(ego, **context)
     if getattr(first, "batched", False):
         return [first]
@@ -66,8 +71,6 @@ def make_ego_agents(ego: Any, n: int, track, sim_config, **kwargs) -> list:
 
 def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
     """``(K, 2)`` ego actions from a batched agent or one agent per world."""
-    from f1tenth_h2h.agents.base import act_batch, validate_action
-
     if len(agents) == 1 and getattr(agents[0], "batched", False):
         return act_batch(agents[0], obs)
     return np.stack([validate_action(a.act({k: v[i] for k, v in obs.items()}), source="ego agent")
@@ -77,8 +80,7 @@ def ego_actions(agents: list, obs: dict[str, np.ndarray]) -> np.ndarray:
 def agent_label(agent: Any) -> str:
     """A short name for an agent spec, for progress bars and tables: ``"policy.ckpt"``,
     ``"MyAgent"``, ``"follow_the_gap"``."""
-    from f1tenth_h2h.agents.base import agent_name
-    from f1tenth_h2h.evaluation.report import AgentSpec
+    from f1tenth_h2h.evaluation.report import AgentSpec  # report imports this module
 
     if isinstance(agent, AgentSpec):
         path = agent.kwargs.get("path")
@@ -112,39 +114,31 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     with the expert taking over, DAgger).
     ``opponent`` / ``opponent_kwargs`` replace the scenarios' opponent (`OpponentPool`).
     """
-    from f1tenth_h2h.envs.core import HeadToHeadWorlds
-    from f1tenth_h2h.envs.opponents import OpponentPool
-    from f1tenth_h2h.sim.simulator import SimConfig
-    from f1tenth_h2h.track.lookup import load_track
-
     cfg = sim_config or SimConfig()
     track = load_track(scenarios[0].track)
     k = len(scenarios)
-    worlds = HeadToHeadWorlds(track, k, sim_config=cfg)
     opponents = OpponentPool(track, cfg, step_timeout=opponent_step_timeout, opponent=opponent,
                              opponent_kwargs=opponent_kwargs)
+    worlds = HeadToHeadWorlds(track, k, sim_config=cfg, opponents=opponents)
     egos = make_ego_agents(ego, k, track, cfg, **(ego_kwargs or {}))
     for i, agent in enumerate(egos):
         agent.reset(seed=scenarios[i].seed)
-    for i, sc in enumerate(scenarios):
-        opponents.reset(sc, world=i, seed=sc.seed)
     obs = worlds.reset_worlds(np.arange(k), list(scenarios), seed=scenarios[0].seed)
     records: list[dict | None] = [None] * k
     done = np.zeros(k, bool)
-    actions = np.zeros((k, 2, 2))
-    while not done.all():
-        ego_obs = {key: v[:, 0] for key, v in obs.items()}
-        opp_obs = {key: v[:, 1] for key, v in obs.items()}
-        actions[:, 0] = ego_actions(egos, ego_obs)
-        actions[:, 1], faults = opponents.act(list(scenarios), opp_obs)
-        actions[done] = 0.0
+
+    def before_step(actions: np.ndarray) -> None:
         if on_step is not None:
             on_step(obs, actions, ~done)
         if perturb is not None:
-            ego_now = actions[:, 0].copy()
+            ego_now = actions[:, EGO].copy()
             perturb(ego_now, ego_obs)
-            actions[:, 0] = np.where(done[:, None], 0.0, ego_now)
-        obs, _, term, trunc, outcomes = worlds.step(actions, faults=[None if d else f for f, d in zip(faults, done)])
+            actions[:, EGO] = np.where(done[:, None], 0.0, ego_now)
+
+    while not done.all():
+        ego_obs = select(obs, (slice(None), EGO))
+        obs, _, term, trunc, outcomes = worlds.step_ego(ego_actions(egos, ego_obs), active=~done,
+                                                        before_step=before_step)
         for i in np.flatnonzero((term | trunc) & ~done):
             records[i] = {**_scenario_columns(scenarios[i]), **outcomes[i]}
             if opponent is not None:  # the record names the opponent that drove
@@ -155,8 +149,6 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
 
 def timeout_records(scenarios: Sequence, message: str) -> list[dict[str, Any]]:
     """Records of scenarios whose worker was killed with a stuck opponent: ``opponent_fault`` ``message``."""
-    from f1tenth_h2h.envs.outcomes import episode_outcome
-
     nan = float("nan")
     return [{**_scenario_columns(sc), **episode_outcome(gap=nan, collision_kinds=(None, None), opponent_fault=message),
              "gap": nan, "progress": nan, "opponent_progress": nan, "mean_speed": nan, "opponent_mean_speed": nan,
@@ -223,7 +215,6 @@ def evaluate(
     """
     from tqdm.auto import tqdm
 
-    from f1tenth_h2h.agents.base import check_step_timeout
     from f1tenth_h2h.evaluation.backends import EvaluationError, ProcessBackend, WorkerTimeout, make_backend
 
     scenarios = _checked(scenarios)
@@ -277,9 +268,6 @@ def evaluate(
 
 def _checked(scenarios: Sequence) -> list:
     """The scenarios as a list, checked against their tracks' laps as the envs check them."""
-    from f1tenth_h2h.scenarios.scenario_set import check_scenarios
-    from f1tenth_h2h.track.lookup import load_track
-
     if isinstance(scenarios, (str, bytes)) or not hasattr(scenarios, "__iter__"):
         raise ScenarioError(f"scenarios: expected a ScenarioSet or a list of Scenario, got {type(scenarios).__name__}")
     items = list(scenarios)
@@ -298,11 +286,6 @@ def check_agents_build(ego: Any, scenarios: Sequence, sim_config=None, ego_kwarg
     """Build the ego (and an ``opponent`` override) once on the first scenario's track, so a
     bad spec, a missing policy file or a failing constructor stops the run before it starts
     (and before a worker process reports it chunk by chunk)."""
-    from f1tenth_h2h.sim.simulator import SimConfig
-    from f1tenth_h2h.track.lookup import load_track
-
-    from f1tenth_h2h.envs.opponents import OpponentPool
-
     cfg = sim_config or SimConfig()
     track = load_track(scenarios[0].track)
     make_ego_agents(ego, 1, track, cfg, **(ego_kwargs or {}))
@@ -326,8 +309,6 @@ def _scenario_id(scenario, index: int) -> str:
 def _check_opponents(scenarios: Sequence, opponent: Any, opponent_kwargs: dict | None) -> None:
     """Resolve every opponent spec and warn here, in the calling process, about scenario
     parameters an opponent cannot honour (warnings in worker processes go unseen)."""
-    from f1tenth_h2h.envs.opponents import OpponentPool, warn_unhonoured
-
     pool = OpponentPool(None, None, opponent, opponent_kwargs)  # checks the arguments' types
     seen = set()
     for sc in scenarios:

@@ -8,6 +8,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.atomic import atomic_write
+
 
 def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
     """Safety, overtake and follow rates (%), mean speed and lateral acceleration.
@@ -41,8 +43,6 @@ def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 def write_csv(records: Iterable[dict[str, Any]], path: str | os.PathLike) -> Path:
     """Write records (one dict per row, union of keys as columns) atomically."""
-    from f1tenth_h2h.atomic import atomic_write
-
     records = list(records)
     columns: list[str] = []
     for r in records:

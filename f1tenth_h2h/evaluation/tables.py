@@ -7,7 +7,12 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+from f1tenth_h2h.atomic import atomic_write
+from f1tenth_h2h.errors import ScenarioError
 from f1tenth_h2h.evaluation.metrics import markdown_table, write_csv
+from f1tenth_h2h.scenarios import load_scenario_set
+from f1tenth_h2h.scenarios.grids import set_name, standard_set
+from f1tenth_h2h.scenarios.standard_sets import track_length
 
 PAPER_TRACKS = ("Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring")
 NOVEL_TRACKS = PAPER_TRACKS[1:]
@@ -44,11 +49,6 @@ def track_scenarios(track: str, kind: str = "grid", limit: int = 0, seed: int = 
     part of ``procedural_grid_v1``; any other track gets the same grid laid out on the fly.
     ``limit`` > 0 draws that many (at most all) with ``seed``. Returns ``(ScenarioSet, source)``.
     """
-    from f1tenth_h2h.errors import ScenarioError
-    from f1tenth_h2h.scenarios import load_scenario_set
-    from f1tenth_h2h.scenarios.grids import set_name, standard_set
-    from f1tenth_h2h.scenarios.standard_sets import track_length
-
     if kind not in ("grid", "ftg"):
         raise ScenarioError(f"kind: expected 'grid' or 'ftg', got {kind!r}")
     name = set_name(track, kind)
@@ -149,8 +149,6 @@ def unseen_row(name: str, s: dict[str, Any]) -> dict[str, Any]:
 def write_table(rows: list[dict[str, Any]], out_dir: str | os.PathLike, name: str, meta: dict | None = None) -> str:
     """Write ``<name>.csv``, ``<name>.md`` (and ``<name>.json`` with ``meta``), each atomically;
     return the Markdown. Columns are the union of the rows' keys, in first-seen order."""
-    from f1tenth_h2h.atomic import atomic_write
-
     if not rows:
         raise ValueError(f"write_table: no rows for table {name!r}")
     out = Path(out_dir)

@@ -5,6 +5,14 @@ from typing import Any
 
 import numpy as np
 
+from f1tenth_h2h.agents import make_agent
+from f1tenth_h2h.agents.context import agent_context
+from f1tenth_h2h.envs.core import pose_on_line
+from f1tenth_h2h.observations import full_observations
+from f1tenth_h2h.sim import dynamics
+from f1tenth_h2h.sim.simulator import NO_COLLISION, SimConfig, Simulator
+from f1tenth_h2h.track.lookup import load_track
+
 PARKED = np.array([1.0e5, 1.0e5, 0.0])
 """Where the unused second car waits: far outside every map and every scan."""
 
@@ -28,17 +36,9 @@ def timed_trial(
         (m/s), ``crashed`` (bool), ``progress`` (m), ``peak_lat_acc`` (m/s²), and with
         ``record=True`` the ego's ``(T, 7)`` ``trajectory``.
     """
-    from f1tenth_h2h.agents import make_agent
-    from f1tenth_h2h.envs.core import pose_on_line
-    from f1tenth_h2h.envs.observations import full_observations
-    from f1tenth_h2h.sim import dynamics
-    from f1tenth_h2h.sim.simulator import NO_COLLISION, SimConfig, Simulator
-    from f1tenth_h2h.track.lookup import load_track
-
     track = load_track(track) if isinstance(track, str) else track
     cfg = sim_config or SimConfig()
-    ego = make_agent(agent, track=track, lidar=cfg.lidar, beam_stride=cfg.beam_stride,
-                     control_dt=cfg.control_dt, line=line, seed=seed, **(agent_kwargs or {}))
+    ego = make_agent(agent, **agent_context(track, cfg, line=line, seed=seed, **(agent_kwargs or {})))
     ego.reset(seed=seed)
     sim = Simulator.from_track(track, 1, config=cfg, seed=seed)
     start = np.array([[pose_on_line(track, s0, line), PARKED]])

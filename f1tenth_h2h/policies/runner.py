@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from f1tenth_h2h.agents.observation import obs_to_vector
+from f1tenth_h2h.observations import obs_to_vector
 from f1tenth_h2h.errors import AgentError, PolicyError
 from f1tenth_h2h.policies.checkpoint import load_policy
 from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig

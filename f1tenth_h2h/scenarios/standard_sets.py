@@ -12,6 +12,7 @@ from typing import Sequence
 from f1tenth_h2h import __version__
 from f1tenth_h2h.scenarios.grids import SET_KINDS, procedural_set, standard_set
 from f1tenth_h2h.scenarios.scenario_set import REPO_SETS_DIR
+from f1tenth_h2h.track.lookup import is_track_path, load_track
 
 PAPER_TRACKS = ("Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring")
 NOVEL_TRACKS = PAPER_TRACKS[1:]
@@ -22,8 +23,6 @@ CREATED_WITH = f"f1tenth_h2h.scenarios.standard_sets (f1tenth_h2h {__version__})
 
 def track_length(name: str) -> float:
     """Centerline lap length of a track, m."""
-    from f1tenth_h2h.track.lookup import load_track
-
     return float(load_track(name).length)
 
 
@@ -35,8 +34,6 @@ def make_standard_sets(
     A track given by folder path is recorded by its absolute path, which any env or
     `evaluate` accepts for the track loaded from that folder.
     """
-    from f1tenth_h2h.track.lookup import is_track_path
-
     out = []
     for name in track_names:
         if is_track_path(name):  # scenarios record the absolute folder, so they load from any working directory
