@@ -24,6 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1tenth_h2h.errors import ShardError, SimulationError
+from f1tenth_h2h.workers import init_ray  # the one place that knows how to join Ray
 
 SHARD_BACKENDS = ("process", "ray", "local")
 
@@ -422,8 +423,6 @@ def _split_params(params: Any, n_envs: int, worlds: range) -> Any:
 
 def _ray_shard_class(address: str | None, n_shards: int):
     """The Ray actor class for shards, after connecting to Ray."""
-    from f1tenth_h2h.workers import init_ray  # the one place that knows how to join Ray
-
     ray = init_ray(address)
     _warn_if_short_of_cpus(n_shards)
     return ray.remote(num_cpus=1, max_restarts=0)(_Shard)

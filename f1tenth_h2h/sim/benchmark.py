@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from f1tenth_h2h.sim.simulator import SimConfig, Simulator, numba_threads
+from f1tenth_h2h.track.lookup import load_track
 
 
 def _start_poses(track, n_worlds: int, rng: np.random.Generator) -> np.ndarray:
@@ -65,8 +66,6 @@ def scan_microseconds(track, n_beams_stride: int = 1, repeats: int = 2000, seed:
 
 def run_benchmark(track="procedural:0", worlds=(1, 16, 256), seconds: float = 2.0) -> dict:
     """Print and return the throughput table (full 1440-beam and 180-beam scans)."""
-    from f1tenth_h2h.track.lookup import load_track
-
     track = load_track(track) if isinstance(track, str) else track
     print(f"track {track.name}: {len(track.walls)} wall segments; 40 Hz control, 5 physics substeps, "
           f"collisions on, both cars scanning")
