@@ -9,7 +9,9 @@ offline). Rerun the same command after an interruption: finished shards are kept
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+
+from f1tenth_h2h.config_args import add_config_arguments, config_from_arguments
 
 
 @dataclass
@@ -25,12 +27,10 @@ class Args:
     seed: int = field(default=0, metadata={"help": "seed of the --limit subset"})
 
 
-def parse_args() -> Args:
+def parse_args(argv: list[str] | None = None) -> Args:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    for f in fields(Args):
-        p.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default,
-                       help=f"{f.metadata['help']} (default: {f.default})")
-    return Args(**vars(p.parse_args()))
+    add_config_arguments(p, Args)
+    return config_from_arguments(Args, p.parse_args(argv))
 
 
 def main() -> None:

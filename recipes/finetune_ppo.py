@@ -13,29 +13,22 @@ from __future__ import annotations
 
 import argparse
 
+from f1tenth_h2h.config_args import add_config_arguments, config_from_arguments
 from f1tenth_h2h.training.ppo import PPOConfig, finetune_ppo
 
 
-def main() -> None:
-    d = PPOConfig()
+def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, PPOConfig]:
+    """The BC checkpoint and run folder, and the `PPOConfig` of the flags given (every field has one)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--bc", required=True, help="BC checkpoint to start from (policy.ckpt of train_bc)")
     p.add_argument("--out", required=True, help="run folder (resumed if it holds the same run)")
-    p.add_argument("--iterations", type=int, default=d.iterations)
-    p.add_argument("--n-envs", type=int, default=None, help="worlds per iteration (default: every scenario, 720)")
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--n-epochs", type=int, default=d.n_epochs, help="passes over each rollout")
-    p.add_argument("--batch-size", type=int, default=None, help="minibatch in steps (default: the whole rollout)")
-    p.add_argument("--critic", choices=["shared", "separate"], default=d.critic)
-    p.add_argument("--scenarios", default=d.scenarios, help="scenario-set name or JSON path")
-    p.add_argument("--track", default=d.track)
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--device", default=d.device, help="auto, cpu, cuda")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    a = p.parse_args()
-    config = PPOConfig(track=a.track, scenarios=a.scenarios, n_envs=a.n_envs, iterations=a.iterations, lr=a.lr,
-                       n_epochs=a.n_epochs, batch_size=a.batch_size, critic=a.critic, seed=a.seed, device=a.device,
-                       torch_threads=a.threads)
+    add_config_arguments(p, PPOConfig, aliases={"torch_threads": ["--threads"]})
+    a = p.parse_args(argv)
+    return a, config_from_arguments(PPOConfig, a)
+
+
+def main() -> None:
+    a, config = parse_args()
     result = finetune_ppo(a.bc, a.out, config)
     last = result.last
     print(f"{result.iterations} iterations: safety {last.get('safety_pct', float('nan')):.1f} %, "

@@ -14,7 +14,7 @@ from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, count_parameters, variant_config
 
 sb3_policy = pytest.importorskip("f1tenth_h2h.policies.sb3_policy")
-from f1tenth_h2h.training.ppo import CURVE_COLUMNS, PPOConfig, finetune_ppo, read_curve  # noqa: E402
+from f1tenth_h2h.training.ppo import CURVE_COLUMNS, PPOConfig, finetune_ppo, read_curve_rows  # noqa: E402
 
 TRACK = "procedural:3"
 N_ENVS, N_STEPS = 4, 32
@@ -146,11 +146,11 @@ def test_unsupported_core_is_a_policy_error():
 def test_run_resumes_writes_curve_and_a_policy_that_drives(gru_ckpt, scenario_file, tmp_path):
     out = tmp_path / "run"
     first = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=1), progress=False)
-    assert first.iterations == 1 and len(read_curve(first.curve_path)) == 1
+    assert first.iterations == 1 and len(read_curve_rows(first.curve_path)) == 1
     result = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=2), progress=False)
     assert result.iterations_this_run == 1  # resumed: only the missing iteration ran
     assert result.iterations == 2 and result.timesteps == 2 * N_ENVS * N_STEPS
-    rows = read_curve(result.curve_path)
+    rows = read_curve_rows(result.curve_path)
     assert [r["iteration"] for r in rows] == [1, 2]
     assert set(CURVE_COLUMNS) <= set(rows[0])
     for r in rows:
@@ -177,7 +177,7 @@ def test_run_resumes_writes_curve_and_a_policy_that_drives(gru_ckpt, scenario_fi
     assert np.isfinite(obs).all()
 
     again = finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=2), progress=False)
-    assert again.iterations_this_run == 0 and len(read_curve(again.curve_path)) == 2
+    assert again.iterations_this_run == 0 and len(read_curve_rows(again.curve_path)) == 2
     with pytest.raises(TrainingError, match="lr"):
         finetune_ppo(gru_ckpt, out, _config(scenario_file, iterations=3, lr=3e-4), progress=False)
 
@@ -187,7 +187,7 @@ def test_lstm_variant_runs_one_iteration(scenario_file, tmp_path):
     result = finetune_ppo(ckpt, tmp_path / "run", _config(scenario_file, iterations=1, variant="lstm"),
                           progress=False)
     net, _ = load_policy(result.policy_path, expect="lstm")
-    assert net.config.core == "lstm" and len(read_curve(result.curve_path)) == 1
+    assert net.config.core == "lstm" and len(read_curve_rows(result.curve_path)) == 1
 
 
 def test_checkpoint_of_another_variant_is_a_training_error(gru_ckpt, scenario_file, tmp_path):
@@ -302,15 +302,15 @@ def test_resume_equals_an_uninterrupted_run(gru_ckpt, scenario_file, tmp_path, m
     with pytest.raises(KeyboardInterrupt):
         finetune_ppo(gru_ckpt, tmp_path / "b", cfg(3), progress=False)
     monkeypatch.setattr(ppo, "_save_resume", real)
-    assert len(read_curve(tmp_path / "b" / "curve.csv")) == 3  # one row ahead of last.pt
+    assert len(read_curve_rows(tmp_path / "b" / "curve.csv")) == 3  # one row ahead of last.pt
     assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["iterations"] == 2
     assert finetune_ppo(gru_ckpt, tmp_path / "b", cfg(3), progress=False).iterations_this_run == 1
 
-    want_curve = _untimed(read_curve(ref.curve_path))
+    want_curve = _untimed(read_curve_rows(ref.curve_path))
     want_policy = torch.load(ref.model_path, weights_only=True)["policy"]
     want_actor = load_policy(ref.policy_path)[0].state_dict()
     for run in ("a", "b"):
-        assert _untimed(read_curve(tmp_path / run / "curve.csv")) == want_curve  # bit for bit on the CPU
+        assert _untimed(read_curve_rows(tmp_path / run / "curve.csv")) == want_curve  # bit for bit on the CPU
         got = torch.load(tmp_path / run / "last.pt", weights_only=True)["policy"]
         assert all(torch.equal(got[k], want_policy[k]) for k in want_policy)
         actor = load_policy(tmp_path / run / "policy.ckpt")[0].state_dict()

@@ -33,6 +33,7 @@ import numpy as np
 
 from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.errors import AgentError
+from f1tenth_h2h.fingerprints import jsonable
 from f1tenth_h2h.evaluation.tables import (
     NOVEL_TRACKS,
     PAPER_ABLATION,
@@ -133,7 +134,7 @@ class AgentSpec:
     def fingerprint(self) -> dict[str, Any]:
         """What results depend on: name, kwargs, imports and the content of files named in kwargs."""
         files = {k: _file_digest(v) for k, v in self.kwargs.items() if isinstance(v, str) and os.path.isfile(v)}
-        return {"agent": self.agent, "kwargs": _jsonable(dict(self.kwargs)), "imports": list(self.imports),
+        return {"agent": self.agent, "kwargs": jsonable(dict(self.kwargs)), "imports": list(self.imports),
                 "files": files}
 
     @property
@@ -157,20 +158,6 @@ def _file_digest(path: str) -> str:
 def slugify(text: str) -> str:
     """A file-name-safe version of a label or scenario id."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).strip("_") or "_"
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if x is None or isinstance(x, (str, int, float, bool)):
-        return x
-    return repr(x)
 
 
 # ----------------------------------------------------------------------------- cells
@@ -199,7 +186,7 @@ class _Cells:
         return doc
 
     def save(self, path: Path, key: dict, doc: dict) -> dict:
-        doc = {"key": key, **_jsonable(doc)}
+        doc = {"key": key, **jsonable(doc)}
         text = json.dumps(doc, indent=None)
         atomic_write(path, lambda f: f.write(text), mode="w")
         self.computed += 1
@@ -210,7 +197,7 @@ class _Cells:
 def _cell_key(table: str, spec: AgentSpec, track: str, scenarios=None, **options: Any) -> dict:
     from f1tenth_h2h import __version__
 
-    key = {"table": table, "agent": spec.fingerprint(), "track": track, "options": _jsonable(options),
+    key = {"table": table, "agent": spec.fingerprint(), "track": track, "options": jsonable(options),
            "package": __version__}
     if scenarios is not None:
         blob = json.dumps([sc.to_dict() for sc in scenarios], sort_keys=True, default=str)

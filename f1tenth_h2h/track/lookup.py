@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from f1tenth_h2h.errors import DownloadError, TrackError, TrackNotFoundError
+from f1tenth_h2h.fingerprints import sha256_file
 from f1tenth_h2h.track.files import load_track_dir
 from f1tenth_h2h.track.occupancy import WALL_RULES
 from f1tenth_h2h.track.procedural import PREFIX, generate_procedural_track
@@ -380,14 +381,6 @@ def names_track(name: str, track: Track) -> bool:
 
 
 # --- download ---------------------------------------------------------------------------
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _fetch(url: str, target: Path, progress: bool, timeout: float) -> str:
     """Stream ``url`` into ``target``; return its sha256."""
     import urllib.error
@@ -442,7 +435,7 @@ def _verify_manifest(root: Path, manifest: Mapping[str, str], url: str) -> None:
         path = root / rel
         if not path.is_file():
             raise DownloadError(f"archive {url} lacks {rel} (required by the track manifest)")
-        got = _sha256(path)
+        got = sha256_file(path)
         if got != expected.lower():
             raise DownloadError(f"archive {url}: {rel} has sha256 {got}, the manifest expects {expected}")
 

@@ -21,24 +21,25 @@ uninterrupted one bit for bit.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from f1tenth_h2h.atomic import atomic_write, write_json
+from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
 from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
-from f1tenth_h2h.training.runs import config_differences, resolve_device, write_curve
+from f1tenth_h2h.training.runs import RunFolder, config_differences, config_from_dict, resolve_device, write_curve
 
 STATE_FORMAT = "f1tenth_h2h.bc_state"
 STATE_VERSION = 1
@@ -139,10 +140,7 @@ class BCConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "BCConfig":
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise TrainingError(f"unknown BCConfig fields {sorted(unknown)}")
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 @dataclass
@@ -285,8 +283,8 @@ def _run_doc(config: BCConfig, dataset: dict[str, Any]) -> dict[str, Any]:
             "package_version": __version__, "torch_version": str(torch.__version__)}
 
 
-def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None:
-    """Refuse to resume a run of another config or dataset, naming what differs."""
+def _same_bc_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """What makes a stored BC run another one: its config, network or dataset (`RunFolder.differences`)."""
     diff = config_differences(old.get("bc_config", {}), new["bc_config"], RESUMABLE_CHANGES)
     if old.get("network") != new["network"]:
         diff.append("network config")
@@ -295,9 +293,12 @@ def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None
         if old_ds.get(k) != new_ds[k]:
             shown = "differs" if k == "val_scenarios" else f"{old_ds.get(k)!r} there vs {new_ds[k]!r} now"
             diff.append(f"dataset {k}: {shown}")
-    if diff:
-        raise TrainingError(f"{out} holds a BC run with another config ({'; '.join(diff)}); "
-                            "use a new out_dir or delete the old one")
+    return diff
+
+
+def _run_folder(out: Path, run: dict[str, Any]) -> RunFolder:
+    return RunFolder(out, run, "config.json", what="a BC run with another config",
+                     advice="use a new out_dir or delete the old one", differences=_same_bc_run)
 
 
 def _save_state(path: Path, doc: dict[str, Any]) -> None:
@@ -346,21 +347,45 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
         config: the settings (default `BCConfig()`, the paper's).
         progress: show a tqdm bar over epochs with the train/val loss.
     """
-    from tqdm.auto import tqdm
-
     t_start = time.perf_counter()
     config = config or BCConfig()
     if not isinstance(config, BCConfig):
         raise TrainingError(f"config must be a BCConfig, got {type(config).__name__}")
+    ds = _open_dataset(dataset)
+    kept = _kept_episodes(ds, config)
+    train_rows, val_rows = split_episodes(len(kept), config.val_fraction, config.seed)
+    folder = _run_folder(Path(out_dir), _run_doc(config, _dataset_identity(ds, kept, val_rows)))
+    device = torch.device(resolve_device(config.device, "BCConfig"))
+    with _torch_threads(config.num_threads):
+        run = _open_run(folder, config, device)
+        inputs, targets, mask = ds.as_padded_arrays(drop_collisions=config.drop_collisions)
+        arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
+        saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress)
+        if not folder.file("policy.ckpt").exists() and run.best["weights"] is not None:
+            # e.g. epochs not raised on a finished run
+            _checkpoint(folder.path, run.net, run.optimizer, saved_epoch, run.curve, run.best, folder.identity, config)
+    last = run.curve[-1] if run.curve else {"train_loss": math.nan, "val_loss": math.nan}
+    return BCResult(out_dir=folder.path, policy_path=folder.file("policy.ckpt"), curve_path=folder.file("curve.csv"),
+                    state_path=folder.file("last.pt"), epochs_run=max(0, config.epochs - run.start),
+                    epochs_done=len(run.curve), best_epoch=run.best["epoch"], best_val_loss=run.best["loss"],
+                    final_train_loss=last["train_loss"], final_val_loss=last["val_loss"],
+                    seconds=time.perf_counter() - t_start)
+
+
+def _open_dataset(dataset: Any) -> DemonstrationDataset | CombinedDataset:
+    """The dataset to train on: as given, several folders combined, or one folder opened."""
     try:
         if isinstance(dataset, (DemonstrationDataset, CombinedDataset)):
-            ds = dataset
-        elif isinstance(dataset, (list, tuple)):
-            ds = CombinedDataset(dataset)
-        else:
-            ds = DemonstrationDataset(dataset)
+            return dataset
+        if isinstance(dataset, (list, tuple)):
+            return CombinedDataset(dataset)
+        return DemonstrationDataset(dataset)
     except DatasetError as err:
         raise TrainingError(f"cannot train BC: {err}") from err
+
+
+def _kept_episodes(ds: DemonstrationDataset | CombinedDataset, config: BCConfig) -> list[int]:
+    """The episodes training uses, once the dataset's scans are known to fit the network."""
     net_cfg = config.network_config()
     if int(ds.config["n_beams"]) != net_cfg.n_beams:
         raise TrainingError(f"{ds.path} has {ds.config['n_beams']} beams per scan but the network expects "
@@ -370,91 +395,112 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
     if not kept:
         raise TrainingError(f"{ds.path}: no episodes to train on ({len(ds)} recorded, "
                             f"none kept with drop_collisions={config.drop_collisions})")
-    train_rows, val_rows = split_episodes(len(kept), config.val_fraction, config.seed)
-    run = _run_doc(config, _dataset_identity(ds, kept, val_rows))
+    return kept
 
-    out = Path(out_dir)
-    state_path, curve_path, policy_path = out / "last.pt", out / "curve.csv", out / "policy.ckpt"
-    device = torch.device(resolve_device(config.device, "BCConfig"))
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """Run with ``n`` torch CPU threads (None = as they are), and put the old count back after."""
     old_threads = torch.get_num_threads()
-    if config.num_threads is not None:
-        torch.set_num_threads(config.num_threads)
+    if n is not None:
+        torch.set_num_threads(n)
     try:
-        state = None
-        if state_path.exists():
-            state = _load_state(state_path, device)
-            _check_same_run(out, json.loads(state["run"]), run)
-        elif (out / "config.json").exists():  # started, but no epoch saved yet
-            _check_same_run(out, json.loads((out / "config.json").read_text()), run)
-        write_json(out / "config.json", run)
-
-        torch.manual_seed(config.seed)
-        net = End2RaceNet(net_cfg).to(device)
-        if config.init_from is not None and state is None:
-            start_net, _ = load_policy(config.init_from, expect=net_cfg)
-            net.load_state_dict(start_net.state_dict())
-        optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
-        curve: list[dict[str, float]] = []
-        best = {"epoch": 0, "loss": math.inf, "weights": None}
-        if state is not None:
-            net.load_state_dict(state["model"])
-            optimizer.load_state_dict(state["optimizer"])
-            curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
-            best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]),
-                    "weights": state["best_model"] or None}
-            write_curve(curve_path, CURVE_COLUMNS, curve)  # drop rows of epochs lost since the last save
-        start = int(state["epoch"]) if state is not None else 0
-
-        inputs, targets, mask = ds.as_padded_arrays(drop_collisions=config.drop_collisions)
-        arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
-        writer = _tensorboard(out / "tb", purge_step=start + 1)
-        bar = tqdm(total=config.epochs, initial=min(start, config.epochs), desc="BC", unit="epoch",
-                   disable=not progress)
-        saved_epoch = start
-        try:
-            for epoch in range(start + 1, config.epochs + 1):
-                t0 = time.perf_counter()
-                torch.manual_seed(_epoch_seed(config.seed, epoch))
-                order = train_rows[np.random.default_rng([config.seed, epoch]).permutation(len(train_rows))]
-                for group in optimizer.param_groups:
-                    group["lr"] = epoch_lr(config, epoch)
-                net.train()
-                tr = _run_epoch(net, arrays, order, config.batch_size, device, config.speed_weight,
-                                optimizer, config.grad_clip)
-                net.eval()
-                va = _run_epoch(net, arrays, val_rows, config.batch_size, device, config.speed_weight)
-                row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
-                       "train_steer_mse": tr["steer_mse"], "train_speed_mse": tr["speed_mse"],
-                       "val_steer_mse": va["steer_mse"], "val_speed_mse": va["speed_mse"],
-                       "lr": epoch_lr(config, epoch), "seconds": time.perf_counter() - t0}
-                curve.append(row)
-                score = va["loss"] if len(val_rows) else tr["loss"]
-                if score < best["loss"]:
-                    best = {"epoch": epoch, "loss": score,
-                            "weights": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}}
-                write_curve(curve_path, CURVE_COLUMNS, curve)
-                if writer is not None:
-                    for k in CURVE_COLUMNS[1:]:
-                        writer.add_scalar(f"bc/{k}", row[k], epoch)
-                    writer.flush()
-                bar.update(1)
-                bar.set_postfix(train=f"{tr['loss']:.4g}", val=f"{va['loss']:.4g}", best=best["epoch"])
-                if epoch % config.checkpoint_every == 0 or epoch == config.epochs:
-                    _checkpoint(out, net, optimizer, epoch, curve, best, run, config)
-                    saved_epoch = epoch
-        finally:
-            bar.close()
-            if writer is not None:
-                writer.close()
-        if not policy_path.exists() and best["weights"] is not None:  # e.g. epochs not raised on a finished run
-            _checkpoint(out, net, optimizer, saved_epoch, curve, best, run, config)
+        yield
     finally:
         torch.set_num_threads(old_threads)
-    last = curve[-1] if curve else {"train_loss": math.nan, "val_loss": math.nan}
-    return BCResult(out_dir=out, policy_path=policy_path, curve_path=curve_path, state_path=state_path,
-                    epochs_run=max(0, config.epochs - start), epochs_done=len(curve), best_epoch=best["epoch"],
-                    best_val_loss=best["loss"], final_train_loss=last["train_loss"],
-                    final_val_loss=last["val_loss"], seconds=time.perf_counter() - t_start)
+
+
+@dataclass
+class _Run:
+    """Where training stands: the network, its optimizer, the curve, the best epoch so far."""
+
+    net: End2RaceNet
+    optimizer: torch.optim.Optimizer
+    curve: list[dict[str, float]]
+    best: dict[str, Any]
+    start: int  # epochs done before this call
+
+
+def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run:
+    """Check the folder holds this run (or none), record its identity, and build or restore the training."""
+    state_path = folder.file("last.pt")
+    state = None
+    if state_path.exists():
+        state = _load_state(state_path, device)
+        folder.check_resume(json.loads(state["run"]))
+    else:  # started, but no epoch saved yet
+        folder.check_resume(folder.stored_identity())
+    folder.write_identity()
+
+    net_cfg = config.network_config()
+    torch.manual_seed(config.seed)
+    net = End2RaceNet(net_cfg).to(device)
+    if config.init_from is not None and state is None:
+        start_net, _ = load_policy(config.init_from, expect=net_cfg)
+        net.load_state_dict(start_net.state_dict())
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+    if state is None:
+        return _Run(net, optimizer, [], {"epoch": 0, "loss": math.inf, "weights": None}, 0)
+    net.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
+    best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]), "weights": state["best_model"] or None}
+    write_curve(folder.file("curve.csv"), CURVE_COLUMNS, curve)  # drop rows of epochs lost since the last save
+    return _Run(net, optimizer, curve, best, int(state["epoch"]))
+
+
+def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[torch.Tensor, ...],
+                  train_rows: np.ndarray, val_rows: np.ndarray, device: torch.device, progress: bool) -> int:
+    """The epochs after ``run.start``, each logged and, every ``checkpoint_every``, saved; returns the last saved."""
+    from tqdm.auto import tqdm
+
+    writer = _tensorboard(folder.file("tb"), purge_step=run.start + 1)
+    bar = tqdm(total=config.epochs, initial=min(run.start, config.epochs), desc="BC", unit="epoch",
+               disable=not progress)
+    saved_epoch = run.start
+    try:
+        for epoch in range(run.start + 1, config.epochs + 1):
+            row = _train_epoch(run, config, arrays, train_rows, val_rows, device, epoch)
+            write_curve(folder.file("curve.csv"), CURVE_COLUMNS, run.curve)
+            if writer is not None:
+                for k in CURVE_COLUMNS[1:]:
+                    writer.add_scalar(f"bc/{k}", row[k], epoch)
+                writer.flush()
+            bar.update(1)
+            bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{row['val_loss']:.4g}", best=run.best["epoch"])
+            if epoch % config.checkpoint_every == 0 or epoch == config.epochs:
+                _checkpoint(folder.path, run.net, run.optimizer, epoch, run.curve, run.best, folder.identity, config)
+                saved_epoch = epoch
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    return saved_epoch
+
+
+def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], train_rows: np.ndarray,
+                 val_rows: np.ndarray, device: torch.device, epoch: int) -> dict[str, float]:
+    """One epoch: train on a seeded shuffle, validate, append the curve row, keep the best weights."""
+    t0 = time.perf_counter()
+    torch.manual_seed(_epoch_seed(config.seed, epoch))
+    order = train_rows[np.random.default_rng([config.seed, epoch]).permutation(len(train_rows))]
+    for group in run.optimizer.param_groups:
+        group["lr"] = epoch_lr(config, epoch)
+    run.net.train()
+    tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
+                    run.optimizer, config.grad_clip)
+    run.net.eval()
+    va = _run_epoch(run.net, arrays, val_rows, config.batch_size, device, config.speed_weight)
+    row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
+           "train_steer_mse": tr["steer_mse"], "train_speed_mse": tr["speed_mse"],
+           "val_steer_mse": va["steer_mse"], "val_speed_mse": va["speed_mse"],
+           "lr": epoch_lr(config, epoch), "seconds": time.perf_counter() - t0}
+    run.curve.append(row)
+    score = va["loss"] if len(val_rows) else tr["loss"]
+    if score < run.best["loss"]:
+        run.best = {"epoch": epoch, "loss": score,
+                    "weights": {k: v.detach().cpu().clone() for k, v in run.net.state_dict().items()}}
+    return row
 
 
 def _checkpoint(out: Path, net: End2RaceNet, optimizer: torch.optim.Optimizer, epoch: int,

@@ -9,9 +9,8 @@ The format is described in `f1tenth_h2h.training.dataset`.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import hashlib
-import json
 import math
 import os
 import time
@@ -19,10 +18,11 @@ import warnings
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Generator, Sequence
 
 import numpy as np
 
+from f1tenth_h2h.fingerprints import jsonable, sha256_file, short_hash
 from f1tenth_h2h.workers import explain_broken_pool, process_pool
 from f1tenth_h2h.training.dataset import (
     FORMAT_NAME,
@@ -36,6 +36,7 @@ from f1tenth_h2h.training.dataset import (
     write_readme,
     write_shard,
 )
+from f1tenth_h2h.training.runs import RunFolder
 
 
 @dataclass(frozen=True)
@@ -244,13 +245,6 @@ def _label(spec: Any) -> str:
     return f"{obj.__module__}:{obj.__qualname__}" + ("" if obj is spec else " (instance)")
 
 
-def _jsonable(value: Any) -> Any:
-    try:
-        return json.loads(json.dumps(value))
-    except TypeError:
-        return repr(value)
-
-
 def plan_shards(scenarios: Sequence, chunk_size: int) -> list[list[int]]:
     """Scenario positions of each shard: per track (first-seen order), ``chunk_size`` at a time."""
     by_track: dict[str, list[int]] = {}
@@ -301,9 +295,45 @@ def collect_demonstrations(
     """
     from tqdm.auto import tqdm
 
-    from f1tenth_h2h import __version__
-    from f1tenth_h2h.sim.simulator import SimConfig
+    scenarios_list = _scenarios_to_record(scenarios, noise, noise_repeats, clean)
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    cfg = _sim_config(sim_config, beam_stride)
+    config = _collection_config(scenarios, expert, expert_kwargs, cfg, chunk_size, noise, noise_repeats, clean)
+    fingerprint = short_hash({"config": {k: v for k, v in config.items() if k != "scenario_set_version"},
+                              "scenarios": [sc.to_dict() for sc in scenarios_list]})
 
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _run_folder(out, config, fingerprint).check_resume(read_index(out) if (out / INDEX_FILE).exists() else None)
+    plan = plan_shards(scenarios_list, chunk_size)
+    index = _Index(out, fingerprint, config, [sc.scenario_id for sc in scenarios_list], plan)
+    if resume:
+        index.metas.update(_finished_shards(out, plan, index.ids, fingerprint))
+    index.save()
+    write_readme(out, index.doc)
+    todo = [k for k in range(len(plan)) if k not in index.metas]
+    bar = tqdm(total=len(scenarios_list), initial=sum(len(plan[k]) for k in index.metas), desc="demonstrations",
+               unit="scenario", disable=not progress)
+    args = [(out, k, [scenarios_list[i] for i in plan[k]], expert, cfg, fingerprint, expert_kwargs,
+             noise if noise_repeats else None) for k in todo]
+    try:
+        with contextlib.closing(_collect_shards(args, workers)) as finished:  # closing stops the pool on errors
+            for k, meta in finished:
+                index.metas[k] = meta
+                index.save()
+                bar.update(len(plan[k]))
+    finally:
+        bar.close()
+    write_readme(out, index.doc)
+    return out
+
+
+def _scenarios_to_record(scenarios, noise: ActionNoise | LearnerDriving | None, noise_repeats: int,
+                         clean: bool) -> list:
+    """The episodes to record: the scenarios (if ``clean``), then their noise-injected repeats."""
     scenarios_list = list(scenarios)
     if not scenarios_list:
         raise ValueError("collect_demonstrations: no scenarios given")
@@ -315,106 +345,110 @@ def collect_demonstrations(
         scenarios_list = (scenarios_list if clean else []) + noisy_repeats(scenarios_list, noise_repeats)
     elif not clean:
         raise ValueError("clean=False needs noise_repeats > 0 (there would be nothing to record)")
-    if not (isinstance(chunk_size, int) and chunk_size >= 1):
-        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    if not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     ids = [sc.scenario_id for sc in scenarios_list]
     if len(set(ids)) != len(ids) or "" in ids:
         raise ValueError("collect_demonstrations: scenarios need unique, non-empty scenario_id values "
                          "(a ScenarioSet assigns them)")
+    return scenarios_list
+
+
+def _sim_config(sim_config, beam_stride: int):
+    """The simulator options (default 40 Hz) with ``beam_stride``; another stride there is a conflict."""
+    from f1tenth_h2h.sim.simulator import SimConfig
+
     cfg = sim_config or SimConfig()
     if cfg.beam_stride not in (1, beam_stride):
         raise ValueError(f"sim_config.beam_stride={cfg.beam_stride} conflicts with beam_stride={beam_stride}")
-    cfg = dataclasses.replace(cfg, beam_stride=beam_stride)
+    return dataclasses.replace(cfg, beam_stride=beam_stride)
+
+
+def _collection_config(scenarios, expert: Any, expert_kwargs: dict | None, cfg, chunk_size: int,
+                       noise: ActionNoise | LearnerDriving | None, noise_repeats: int, clean: bool) -> dict:
+    """The dataset's ``config``: everything but the scenarios that its recordings depend on."""
     config = {
-        "expert": _label(expert), "expert_kwargs": _jsonable(expert_kwargs or {}), "beam_stride": beam_stride,
+        "expert": _label(expert), "expert_kwargs": jsonable(expert_kwargs or {}), "beam_stride": cfg.beam_stride,
         "n_beams": cfg.n_beams, "scan_dtype": "float16", "chunk_size": chunk_size,
-        "sim_config": _jsonable(dataclasses.asdict(cfg)),
+        "sim_config": jsonable(dataclasses.asdict(cfg)),
         "scenario_set": getattr(scenarios, "name", None), "scenario_set_version": getattr(scenarios, "version", None),
     }
     if noise_repeats:  # absent otherwise, so clean collections keep their fingerprint
         config.update(noise={"kind": type(noise).__name__, **dataclasses.asdict(noise)}, noise_repeats=noise_repeats)
         if isinstance(noise, LearnerDriving):
-            config["noise"]["policy_sha256"] = hashlib.sha256(Path(noise.policy).read_bytes()).hexdigest()
+            config["noise"]["policy_sha256"] = sha256_file(noise.policy)
     if not clean:
         config["clean"] = False
-    fingerprint = hashlib.sha256(json.dumps(
-        {"config": {k: v for k, v in config.items() if k != "scenario_set_version"},
-         "scenarios": [sc.to_dict() for sc in scenarios_list]}, sort_keys=True).encode()).hexdigest()[:16]
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_existing(out, config, fingerprint)
-    plan = plan_shards(scenarios_list, chunk_size)
-    metas: dict[int, dict] = {}
-    if resume:
-        for k, idx in enumerate(plan):
-            if (out / shard_name(k)).exists():
-                try:
-                    meta = read_shard_meta(out / shard_name(k))
-                except DatasetError as err:  # damaged (e.g. truncated by a full disk): collect it again
-                    warnings.warn(f"{err}; collecting this shard again", stacklevel=2)
-                    (out / shard_name(k)).unlink()
-                    continue
-                if meta.get("fingerprint") != fingerprint or meta.get("scenario_ids") != [ids[i] for i in idx]:
-                    raise DatasetError(f"{out / shard_name(k)} belongs to another collection "
-                                       f"(fingerprint {meta.get('fingerprint')}, expected {fingerprint}); "
-                                       "use a new folder or delete the old one")
-                metas[k] = meta
-    index = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "package_version": __version__,
-             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "fingerprint": fingerprint, "config": config,
-             "n_scenarios": len(scenarios_list), "complete": False, "shards": [], "episodes": []}
-
-    def save_index() -> None:
-        shards = [metas[k] for k in sorted(metas)]
-        index["shards"] = [{key: m[key] for key in ("shard", "scenario_ids", "sim_seed", "n_steps", "wall_s",
-                                                     "loop_s", "package_version")}
-                           | {"bytes": (out / m["shard"]).stat().st_size} for m in shards]
-        episodes = {e["scenario_id"]: e for m in shards for e in m["episodes"]}
-        index["episodes"] = [episodes[i] for i in ids if i in episodes]
-        index["complete"] = len(metas) == len(plan)
-        write_json(out / INDEX_FILE, index)
-
-    save_index()
-    write_readme(out, index)
-    todo = [k for k in range(len(plan)) if k not in metas]
-    bar = tqdm(total=len(scenarios_list), initial=sum(len(plan[k]) for k in metas), desc="demonstrations",
-               unit="scenario", disable=not progress)
-    args = [(out, k, [scenarios_list[i] for i in plan[k]], expert, cfg, fingerprint, expert_kwargs,
-             noise if noise_repeats else None) for k in todo]
-    try:
-        if workers == 1 or len(todo) <= 1:
-            for a in args:
-                metas[a[1]] = collect_shard(*a)
-                save_index()
-                bar.update(len(a[2]))
-        else:
-            with process_pool(min(workers, len(todo))) as pool:
-                futures = {pool.submit(collect_shard, *a): a for a in args}
-                for fut in as_completed(futures):
-                    a = futures[fut]
-                    err = fut.exception()
-                    if err is not None:
-                        raise explain_broken_pool(err) from err
-                    metas[a[1]] = fut.result()
-                    save_index()
-                    bar.update(len(a[2]))
-    finally:
-        bar.close()
-    write_readme(out, index)
-    return out
+    return config
 
 
-def _check_existing(out: Path, config: dict, fingerprint: str) -> None:
-    """Refuse a folder that holds a dataset of another config, naming what differs."""
-    if not (out / INDEX_FILE).exists():
-        return
-    old = read_index(out)
-    if old.get("fingerprint") == fingerprint:
-        return
-    old_cfg = old.get("config", {})
+def _same_collection(old: dict, new: dict) -> list[str]:
+    """What makes a stored dataset another collection (`RunFolder.differences`): another fingerprint,
+    shown as the config fields that differ, or else the scenario list."""
+    if old.get("fingerprint") == new["fingerprint"]:
+        return []
+    old_cfg, config = old.get("config", {}), new["config"]
     diff = [k for k in config if k != "scenario_set_version" and old_cfg.get(k) != config[k]]
-    what = ", ".join(f"{k}: {old_cfg.get(k)!r} on disk vs {config[k]!r} now" for k in diff) or "the scenario list"
-    raise DatasetError(f"{out} holds demonstrations made with another config ({what}); "
-                       "use a new folder or delete the old one")
+    return [f"{k}: {old_cfg.get(k)!r} on disk vs {config[k]!r} now" for k in diff] or ["the scenario list"]
+
+
+def _run_folder(out: Path, config: dict, fingerprint: str) -> RunFolder:
+    return RunFolder(out, {"fingerprint": fingerprint, "config": config}, INDEX_FILE,
+                     what="demonstrations made with another config", advice="use a new folder or delete the old one",
+                     differences=_same_collection, error=DatasetError)
+
+
+def _finished_shards(out: Path, plan: list[list[int]], ids: list[str], fingerprint: str) -> dict[int, dict]:
+    """Meta data of the shards already on disk for this collection; a damaged one is deleted (collected again)."""
+    metas: dict[int, dict] = {}
+    for k, idx in enumerate(plan):
+        if not (out / shard_name(k)).exists():
+            continue
+        try:
+            meta = read_shard_meta(out / shard_name(k))
+        except DatasetError as err:  # damaged (e.g. truncated by a full disk): collect it again
+            warnings.warn(f"{err}; collecting this shard again", stacklevel=3)
+            (out / shard_name(k)).unlink()
+            continue
+        if meta.get("fingerprint") != fingerprint or meta.get("scenario_ids") != [ids[i] for i in idx]:
+            raise DatasetError(f"{out / shard_name(k)} belongs to another collection "
+                               f"(fingerprint {meta.get('fingerprint')}, expected {fingerprint}); "
+                               "use a new folder or delete the old one")
+        metas[k] = meta
+    return metas
+
+
+class _Index:
+    """``index.json`` of a collection in progress: rewritten from the finished shards' meta data."""
+
+    def __init__(self, out: Path, fingerprint: str, config: dict, ids: list[str], plan: list[list[int]]) -> None:
+        from f1tenth_h2h import __version__
+
+        self.out, self.ids, self.plan = out, ids, plan
+        self.metas: dict[int, dict] = {}
+        self.doc = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "package_version": __version__,
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "fingerprint": fingerprint, "config": config,
+                    "n_scenarios": len(ids), "complete": False, "shards": [], "episodes": []}
+
+    def save(self) -> None:
+        shards = [self.metas[k] for k in sorted(self.metas)]
+        self.doc["shards"] = [{key: m[key] for key in ("shard", "scenario_ids", "sim_seed", "n_steps", "wall_s",
+                                                        "loop_s", "package_version")}
+                              | {"bytes": (self.out / m["shard"]).stat().st_size} for m in shards]
+        episodes = {e["scenario_id"]: e for m in shards for e in m["episodes"]}
+        self.doc["episodes"] = [episodes[i] for i in self.ids if i in episodes]
+        self.doc["complete"] = len(self.metas) == len(self.plan)
+        write_json(self.out / INDEX_FILE, self.doc)
+
+
+def _collect_shards(args: list[tuple], workers: int) -> Generator[tuple[int, dict], None, None]:
+    """``(shard, meta)`` of each `collect_shard` call as it finishes: here, or in ``workers`` processes."""
+    if workers == 1 or len(args) <= 1:
+        for a in args:
+            yield a[1], collect_shard(*a)
+        return
+    with process_pool(min(workers, len(args))) as pool:
+        futures = {pool.submit(collect_shard, *a): a for a in args}
+        for fut in as_completed(futures):
+            err = fut.exception()
+            if err is not None:
+                raise explain_broken_pool(err) from err
+            yield futures[fut][1], fut.result()

@@ -24,23 +24,31 @@ Output folder (``out_dir``):
 """
 from __future__ import annotations
 
-import csv
-import hashlib
 import io
 import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from f1tenth_h2h.atomic import atomic_write, write_json
+from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import PolicyError, TrainingError
-from f1tenth_h2h.training.runs import config_differences, resolve_device, rng_states, set_rng_states, write_curve
+from f1tenth_h2h.fingerprints import sha256_file
+from f1tenth_h2h.training import runs
+from f1tenth_h2h.training.runs import (
+    RunFolder,
+    config_differences,
+    config_from_dict,
+    resolve_device,
+    rng_states,
+    set_rng_states,
+    write_curve,
+)
 
 _REWARD = RewardConfig()
 RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads")
@@ -174,10 +182,7 @@ class PPOConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PPOConfig":
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise TrainingError(f"unknown PPOConfig fields {sorted(unknown)}")
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 def _check_int(name: str, value: Any, low: int) -> None:
@@ -274,19 +279,12 @@ def _callback(stats: _IterationStats, clock: dict[str, float]):
 
 
 # --------------------------------------------------------------------------- files
-def read_curve(path: str | os.PathLike) -> list[dict[str, float]]:
-    """The rows of a PPO ``curve.csv`` (ints for counts, floats elsewhere)."""
-    path = Path(path)
-    if not path.is_file():
-        return []
-    with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    ints = {"iteration", "timesteps", "episodes", "extra_episodes"}
-    return [{k: (int(v) if k in ints else float(v)) for k, v in r.items()} for r in rows]
+CURVE_INT_COLUMNS = frozenset({"iteration", "timesteps", "episodes", "extra_episodes"})
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def read_curve_rows(path: str | os.PathLike) -> list[dict[str, float]]:
+    """The rows of a PPO ``curve.csv`` (ints for counts, floats elsewhere); none if it does not exist."""
+    return runs.read_curve_rows(path, CURVE_INT_COLUMNS)
 
 
 def _run_doc(config: PPOConfig, bc_path: Path, network: dict[str, Any], n_envs: int) -> dict[str, Any]:
@@ -296,24 +294,39 @@ def _run_doc(config: PPOConfig, bc_path: Path, network: dict[str, Any], n_envs: 
     import torch
 
     return {"ppo_config": config.to_dict(), "n_envs": n_envs, "network": network,
-            "bc_checkpoint": str(bc_path), "bc_sha256": _sha256(bc_path),
+            "bc_checkpoint": str(bc_path), "bc_sha256": sha256_file(bc_path),
             # str(): torch.__version__ is a TorchVersion, which weights_only loading refuses
             "versions": {"f1tenth_h2h": str(__version__), "torch": str(torch.__version__),
                          "stable_baselines3": str(stable_baselines3.__version__),
                          "sb3_contrib": str(sb3_contrib.__version__)}}
 
 
-def _check_same_run(out: Path, old: dict[str, Any], new: dict[str, Any]) -> None:
-    """Refuse to resume a run of another config or BC checkpoint, naming what differs."""
+def _same_ppo_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """What makes a stored PPO run another one: its config, BC checkpoint or network (`RunFolder.differences`)."""
     diff = config_differences(old.get("ppo_config", {}), new["ppo_config"], RESUMABLE_CHANGES)
     if old.get("bc_sha256") != new["bc_sha256"]:
         diff.append(f"bc checkpoint: {old.get('bc_checkpoint')!r} there vs {new['bc_checkpoint']!r} now "
                     "(contents differ)")
     if old.get("network") != new["network"]:
         diff.append("network config")
-    if diff:
-        raise TrainingError(f"{out} holds a PPO run with other settings ({'; '.join(diff)}); "
-                            "use a new out_dir, or the same settings to resume")
+    return diff
+
+
+def _open_folder(out: Path, run: dict[str, Any]) -> RunFolder:
+    """The run folder, created; a folder with a resume file must hold this run (same settings)."""
+    folder = RunFolder(out, run, "run.json", what="a PPO run with other settings",
+                       advice="use a new out_dir, or the same settings to resume", differences=_same_ppo_run)
+    if folder.file("last.zip").exists() and not folder.file(RESUME_FILE).exists():
+        raise TrainingError(f"{out / 'last.zip'} is the resume file of an older version of this package, an SB3 "
+                            "zip that only SB3's unpickling loader reads (it can run code stored in the file), so it "
+                            "is not loaded; use a new out_dir, or delete last.zip to restart this run from the BC "
+                            "checkpoint")
+    if folder.file(RESUME_FILE).exists():
+        if not folder.file("run.json").is_file():
+            raise TrainingError(f"{out} has {RESUME_FILE} but no run.json; it is not a PPO run folder of this package")
+        folder.check_resume(folder.stored_identity())
+    out.mkdir(parents=True, exist_ok=True)
+    return folder
 
 
 # --------------------------------------------------------------------------- setup
@@ -363,51 +376,57 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     `TrainingError` naming the fields. Writes the files listed in the module docstring.
     """
     import torch
-    from tqdm.auto import tqdm
 
-    from f1tenth_h2h.envs.vec_env import H2HVecEnv
-    from f1tenth_h2h.policies.sb3_policy import recurrent_ppo_from_network
     from f1tenth_h2h.track.lookup import load_track
-    from f1tenth_h2h.training.critic_optim import use_critic_learning_rate
-    from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
 
     config = config or PPOConfig()
     if config.torch_threads is not None:
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
-    out = Path(out_dir)
     net, bc_info = _load_bc(bc_path, config.variant)
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
     n_envs = config.n_envs or len(scenarios)
-    run = _run_doc(config, bc_path, net.config.to_dict(), n_envs)
-    run_path, curve_path, model_path = out / "run.json", out / "curve.csv", out / RESUME_FILE
-
-    steps_per_iter = n_envs * config.n_steps
-    done = 0
-    if (out / "last.zip").exists() and not model_path.exists():
-        raise TrainingError(f"{out / 'last.zip'} is the resume file of an older version of this package, an SB3 "
-                            "zip that only SB3's unpickling loader reads (it can run code stored in the file), so it "
-                            "is not loaded; use a new out_dir, or delete last.zip to restart this run from the BC "
-                            "checkpoint")
-    if model_path.exists():
-        if not run_path.is_file():
-            raise TrainingError(f"{out} has {RESUME_FILE} but no run.json; it is not a PPO run folder of this package")
-        _check_same_run(out, json.loads(run_path.read_text()), run)
-    out.mkdir(parents=True, exist_ok=True)
-
-    reward = config.reward()
+    folder = _open_folder(Path(out_dir), _run_doc(config, bc_path, net.config.to_dict(), n_envs))
+    model_path = folder.file(RESUME_FILE)
     resume = _read_resume(model_path, device) if model_path.exists() else None
-    env = H2HVecEnv(track, n_envs, scenarios, reward=reward, seed=config.seed)
+    env = _make_env(config, track, n_envs, scenarios)
+    if resume is None:
+        folder.write_identity()
+    model = _make_model(net, env, config, device, n_envs * config.n_steps)
+    done = _restore(model, env, resume, n_envs * config.n_steps, model_path) if resume is not None else 0
+    _finish_setup(model, folder.path)
+    rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
+    start_done = done
+    done = _iterate(model, env, folder, config, bc_info, rows, done, progress)
+
+    policy_path = folder.file("policy.ckpt")
+    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {})
+    return PPOResult(out_dir=folder.path, policy_path=policy_path, model_path=model_path,
+                     curve_path=folder.file("curve.csv"), iterations=done, iterations_this_run=done - start_done,
+                     timesteps=int(model.num_timesteps), last=rows[-1] if rows else {})
+
+
+def _make_env(config: PPOConfig, track, n_envs: int, scenarios: list):
+    """The training VecEnv; with ``align_episodes``, ``n_steps`` must cover the longest scenario."""
+    from f1tenth_h2h.envs.vec_env import H2HVecEnv
+
+    env = H2HVecEnv(track, n_envs, scenarios, reward=config.reward(), seed=config.seed)
     dt = env.worlds.config.control_dt
     longest = max(int(round(sc.duration / dt)) for sc in scenarios)
     if config.align_episodes and config.n_steps < longest:
         raise TrainingError(f"align_episodes needs n_steps >= the longest scenario ({longest} steps at "
                             f"{1 / dt:g} Hz); got n_steps={config.n_steps}. Raise n_steps or set align_episodes=False")
+    return env
 
-    if resume is None:
-        write_json(run_path, run)
+
+def _make_model(net, env, config: PPOConfig, device: str, steps_per_iter: int):
+    """RecurrentPPO around the BC network, with the critic's learning rate (before any restore:
+    the saved optimizer state has the two parameter groups)."""
+    from f1tenth_h2h.policies.sb3_policy import recurrent_ppo_from_network
+    from f1tenth_h2h.training.critic_optim import use_critic_learning_rate
+
     model = recurrent_ppo_from_network(
         net, env, critic=config.critic, action_std=config.action_std,
         learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
@@ -416,55 +435,72 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
         seed=config.seed, device=device, verbose=0,
     )
-    if config.critic_lr_scale != 1.0:  # before a restore: the saved optimizer state has the two groups
+    if config.critic_lr_scale != 1.0:
         use_critic_learning_rate(model, config.critic_lr_scale)
-    if resume is not None:
-        done = _restore(model, env, resume, steps_per_iter, model_path)
+    return model
+
+
+def _finish_setup(model, out: Path) -> None:
+    """The rollout buffer and logger every run uses, restored or fresh."""
+    from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
+
     use_episode_spanning_buffer(model)  # sequences run across episode starts: no 4x padding after crashes
     model.set_logger(_logger(out))
-    rows = [r for r in read_curve(curve_path) if r["iteration"] <= done]  # curve may be one row ahead
 
-    stats = _IterationStats(n_envs, config.align_episodes)
+
+def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
+             rows: list[dict[str, float]], done: int, progress: bool) -> int:
+    """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
+    from tqdm.auto import tqdm
+
+    stats = _IterationStats(env.num_envs, config.align_episodes)
     clock: dict[str, float] = {}
     callback = _callback(stats, clock)
     bar = tqdm(total=config.iterations, initial=min(done, config.iterations), desc="PPO", unit="it",
                disable=not progress, dynamic_ncols=True)
-    start_done = done
     try:
         while done < config.iterations:
-            t0 = time.perf_counter()
-            fresh = model._last_obs is None
-            if config.align_episodes and not fresh and not np.all(model._last_episode_starts):
-                model._last_obs = env.reset()  # restart worlds that are mid-episode: one trajectory each
-                model._last_episode_starts = np.ones(n_envs, dtype=bool)
-                fresh = True
-            stats.begin(fresh=fresh)
-            _train_actor(model, _actor_trains(config, rows, done), config.learn_std)
-            model.learn(steps_per_iter, callback=callback, reset_num_timesteps=False, log_interval=None,
-                        progress_bar=False)
-            t1 = time.perf_counter()
             done += 1
-            row = _row(done, model, stats, clock, t0, t1)
+            row = _iteration(model, env, config, stats, clock, callback, rows, done)
             rows.append(row)
-            for k, v in row.items():
-                model.logger.record(f"h2h/{k}", v)
-            model.logger.dump(step=model.num_timesteps)
-            write_curve(curve_path, CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs this iteration
-            _save_resume(model_path, model, env, config, done)
-            if config.snapshot_every and done % config.snapshot_every == 0:
-                _save_actor(out / "snapshots" / f"iter_{done:04d}.ckpt", model, config, run, bc_info, done, row)
+            _log_iteration(model, env, folder, config, bc_info, rows, done)
             bar.update(1)
             bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
                             reward=f"{row['mean_episode_reward']:.2f}")
     finally:
         bar.close()
         model.logger.close()
+    return done
 
-    policy_path = out / "policy.ckpt"
-    _save_actor(policy_path, model, config, run, bc_info, done, rows[-1] if rows else {})
-    return PPOResult(out_dir=out, policy_path=policy_path, model_path=model_path, curve_path=curve_path,
-                     iterations=done, iterations_this_run=done - start_done, timesteps=int(model.num_timesteps),
-                     last=rows[-1] if rows else {})
+
+def _iteration(model, env, config: PPOConfig, stats: _IterationStats, clock: dict[str, float], callback,
+               rows: list[dict[str, float]], it: int) -> dict[str, float]:
+    """Iteration ``it``: one rollout of every world and one PPO update; returns its curve row."""
+    t0 = time.perf_counter()
+    fresh = model._last_obs is None
+    if config.align_episodes and not fresh and not np.all(model._last_episode_starts):
+        model._last_obs = env.reset()  # restart worlds that are mid-episode: one trajectory each
+        model._last_episode_starts = np.ones(env.num_envs, dtype=bool)
+        fresh = True
+    stats.begin(fresh=fresh)
+    _train_actor(model, _actor_trains(config, rows, it - 1), config.learn_std)
+    model.learn(env.num_envs * config.n_steps, callback=callback, reset_num_timesteps=False, log_interval=None,
+                progress_bar=False)
+    return _row(it, model, stats, clock, t0, time.perf_counter())
+
+
+def _log_iteration(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
+                   rows: list[dict[str, float]], done: int) -> None:
+    """Log the iteration's row, then save the curve, the resume state and (when due) a snapshot."""
+    row = rows[-1]
+    for k, v in row.items():
+        model.logger.record(f"h2h/{k}", v)
+    model.logger.dump(step=model.num_timesteps)
+    write_curve(folder.file("curve.csv"), CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs it
+    _save_resume(folder.file(RESUME_FILE), model, env, config, done)
+    if config.snapshot_every and done % config.snapshot_every == 0:
+        _save_actor(folder.file("snapshots") / f"iter_{done:04d}.ckpt", model, config, folder.identity, bc_info,
+                    done, row)
 
 
 def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) -> bool:
