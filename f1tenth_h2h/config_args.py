@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import re
 import types
 import typing
 from typing import Any, Callable, Mapping, Sequence, TypeVar

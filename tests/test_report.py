@@ -153,11 +153,11 @@ def test_training_curves_skip_missing_files(tmp_path):
 def test_training_curves_mark_single_points_and_leave_out_empty_panels(tmp_path):
     from PIL import Image
 
-    from f1tenth_h2h.evaluation.report import read_curve, training_curves_figure
+    from f1tenth_h2h.evaluation.report import read_curve_columns, training_curves_figure
 
     ppo = tmp_path / "ppo.csv"  # the smoke preset: one PPO iteration, no BC curve
     ppo.write_text("iteration,safety_pct,overtake_pct\n0,80,60\n")
-    fig = training_curves_figure({}, {"PPO": read_curve(ppo)})
+    fig = training_curves_figure({}, {"PPO": read_curve_columns(ppo)})
     assert len(fig.axes) == 1 and fig.axes[0].get_title() == "(a) PPO fine-tuning"
     assert all(line.get_marker() == "o" or line.get_marker() == "s" for line in fig.axes[0].get_lines())
     one = plot_training_curves({}, {"PPO": ppo}, tmp_path / "one.png")

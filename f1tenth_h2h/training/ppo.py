@@ -25,7 +25,6 @@ Output folder (``out_dir``):
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 import time
