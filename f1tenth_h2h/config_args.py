@@ -107,3 +107,16 @@ def config_from_arguments(cls: type[C], namespace: argparse.Namespace, **fixed: 
     names = {f.name for f in dataclasses.fields(cls)}
     given = {k: v for k, v in vars(namespace).items() if k in names}
     return cls(**{**given, **fixed})
+
+
+def parse_config(cls: type[C], description: str, argv: Sequence[str] | None = None, *,
+                 required: Mapping[str, str] | None = None,
+                 aliases: Mapping[str, Sequence[str]] | None = None) -> tuple[argparse.Namespace, C]:
+    """A recipe's command line: the ``required`` flags (name -> help), then one flag per field of
+    ``cls``; returns the parsed flags and the config they give."""
+    parser = argparse.ArgumentParser(description=description)
+    for name, text in (required or {}).items():
+        parser.add_argument(f"--{name}", required=True, help=text)
+    add_config_arguments(parser, cls, aliases=aliases)
+    args = parser.parse_args(argv)
+    return args, config_from_arguments(cls, args)

@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import argparse
 
-from f1tenth_h2h.config_args import add_config_arguments, config_from_arguments
+from f1tenth_h2h.config_args import parse_config
 from f1tenth_h2h.training.ppo import PPOConfig, finetune_ppo
 
 
 def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, PPOConfig]:
     """The BC checkpoint and run folder, and the `PPOConfig` of the flags given (every field has one)."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--bc", required=True, help="BC checkpoint to start from (policy.ckpt of train_bc)")
-    p.add_argument("--out", required=True, help="run folder (resumed if it holds the same run)")
-    add_config_arguments(p, PPOConfig, aliases={"torch_threads": ["--threads"]})
-    a = p.parse_args(argv)
-    return a, config_from_arguments(PPOConfig, a)
+    required = {"bc": "BC checkpoint to start from (policy.ckpt of train_bc)",
+                "out": "run folder (resumed if it holds the same run)"}
+    return parse_config(PPOConfig, __doc__.split("\n")[0], argv, required=required,
+                        aliases={"torch_threads": ["--threads"]})
 
 
 def main() -> None:

@@ -11,18 +11,16 @@ from __future__ import annotations
 
 import argparse
 
-from f1tenth_h2h.config_args import add_config_arguments, config_from_arguments
+from f1tenth_h2h.config_args import parse_config
 from f1tenth_h2h.training.bc import BCConfig, train_bc
 
 
 def parse_args(argv: list[str] | None = None) -> tuple[argparse.Namespace, BCConfig]:
     """The data and run folders, and the `BCConfig` of the flags given (every field has one)."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--data", required=True, help="demonstration dataset folder (recipes/collect_demos.py)")
-    p.add_argument("--out", required=True, help="run folder (resumed if it holds the same run)")
-    add_config_arguments(p, BCConfig, aliases={"num_threads": ["--threads"]})
-    a = p.parse_args(argv)
-    return a, config_from_arguments(BCConfig, a)
+    required = {"data": "demonstration dataset folder (recipes/collect_demos.py)",
+                "out": "run folder (resumed if it holds the same run)"}
+    return parse_config(BCConfig, __doc__.split("\n")[0], argv, required=required,
+                        aliases={"num_threads": ["--threads"]})
 
 
 def main() -> None:

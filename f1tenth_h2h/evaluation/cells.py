@@ -136,10 +136,11 @@ class CellRunner:
         """Timed-trial cells for every (label, track); missing ones run in parallel."""
         from tqdm.auto import tqdm
 
+        s = self.settings
         out, todo = {}, []
         for label, spec in specs.items():
             for track in tracks:
-                key = _cell_key("timed_trials", spec, track, sim_config=repr(self.settings.sim_config), **self.settings.timed_kwargs)
+                key = _cell_key("timed_trials", spec, track, sim_config=repr(s.sim_config), **s.timed_kwargs)
                 path = self.cells.path("timed_trials", track, spec, key)
                 doc = self.cells.load(path, key)
                 if doc is None:
@@ -147,7 +148,7 @@ class CellRunner:
                 else:
                     out[label, track] = doc
         names = "/".join(dict.fromkeys(label for label, *_ in todo))
-        bar = tqdm(total=len(todo), desc=f"timed trials {names}", unit="lap", disable=not self.settings.progress or not todo)
+        bar = tqdm(total=len(todo), desc=f"timed trials {names}", unit="lap", disable=not s.progress or not todo)
 
         def finish(item, result, seconds):
             label, track, spec, key, path = item
@@ -155,19 +156,19 @@ class CellRunner:
             out[label, track] = self.cells.save(path, key, doc)
             bar.update(1)
 
-        if self.settings.workers > 1 and len(todo) > 1:
+        if s.workers > 1 and len(todo) > 1:
             from concurrent.futures import as_completed
 
             from f1tenth_h2h.workers import process_pool
 
-            with process_pool(min(self.settings.workers, len(todo))) as pool:
-                futures = {pool.submit(_timed_cell, item[2], item[1], self.settings.sim_config, self.settings.timed_kwargs): item
+            with process_pool(min(s.workers, len(todo))) as pool:
+                futures = {pool.submit(_timed_cell, item[2], item[1], s.sim_config, s.timed_kwargs): item
                            for item in todo}
                 for fut in as_completed(futures):
                     finish(futures[fut], *fut.result())
         else:
             for item in todo:
-                finish(item, *_timed_cell(item[2], item[1], self.settings.sim_config, self.settings.timed_kwargs))
+                finish(item, *_timed_cell(item[2], item[1], s.sim_config, s.timed_kwargs))
         bar.close()
         return out
 
@@ -176,18 +177,19 @@ class CellRunner:
         from f1tenth_h2h.evaluation.head_to_head import evaluate
         from f1tenth_h2h.evaluation.metrics import aggregate, write_csv
 
-        scenarios, source = track_scenarios(track, kind, limit=self.settings.limit, seed=self.settings.seed)
+        s = self.settings
+        scenarios, source = track_scenarios(track, kind, limit=s.limit, seed=s.seed)
         self.sources[f"{kind}:{track}"] = source
         # batch_size is in the key because a chunk's worlds share one simulator seed
-        key = _cell_key(table, spec, track, scenarios, sim_config=repr(self.settings.sim_config), limit=self.settings.limit,
-                        seed=self.settings.seed, batch_size=self.settings.batch_size)
+        key = _cell_key(table, spec, track, scenarios, sim_config=repr(s.sim_config), limit=s.limit,
+                        seed=s.seed, batch_size=s.batch_size)
         path = self.cells.path(table, track, spec, key)
         doc = self.cells.load(path, key)
         if doc is None:
             start = time.perf_counter()
-            extra = {} if self.settings.backend is None else {"backend": self.settings.backend}  # records are the same on all
-            res = evaluate(spec, scenarios, workers=self.settings.workers, batch_size=self.settings.batch_size,
-                           progress=self.settings.progress, sim_config=self.settings.sim_config,
+            extra = {} if s.backend is None else {"backend": s.backend}  # records are the same on all
+            res = evaluate(spec, scenarios, workers=s.workers, batch_size=s.batch_size,
+                           progress=s.progress, sim_config=s.sim_config,
                            desc=f"{'unseen' if kind == 'ftg' else 'evaluate'} {label}/{track}", **extra)
             doc = self.cells.save(path, key, {"records": res.records, "seconds": time.perf_counter() - start,
                                               "source": source})
@@ -205,6 +207,7 @@ def _timed_cell(spec: AgentSpec, track: str, sim_config, kwargs: dict) -> tuple[
 
 
 def agent_specs(agents: Mapping[str, Any]) -> dict[str, AgentSpec]:
+    """Label -> `AgentSpec` for a report's agents (each coerced, so cells can fingerprint them)."""
     if not isinstance(agents, Mapping) or not agents:
         raise AgentError(f"agents: expected a non-empty mapping label -> agent spec, got {agents!r}")
     return {str(label): AgentSpec.coerce(spec) for label, spec in agents.items()}

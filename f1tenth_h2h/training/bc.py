@@ -444,7 +444,8 @@ def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run
     net.load_state_dict(state["model"])
     optimizer.load_state_dict(state["optimizer"])
     curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
-    best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]), "weights": state["best_model"] or None}
+    best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]),
+            "weights": state["best_model"] or None}
     write_curve(folder.file("curve.csv"), CURVE_COLUMNS, curve)  # drop rows of epochs lost since the last save
     return _Run(net, optimizer, curve, best, int(state["epoch"]))
 
