@@ -30,7 +30,7 @@ class AgentSpec:
         kwargs: constructor arguments, e.g. ``{"path": "runs/bc/policy.ckpt"}``; they win over
             the context the environment passes (track, lidar, …).
         imports: modules imported before building it (also in worker processes), e.g. one that
-            registers a policy-file loader with `register_policy_loader`.
+            registers an agent with `f1tenth_h2h.agents.register_agent`.
     """
 
     agent: str
