@@ -19,7 +19,7 @@ PACKAGE = "f1tenth_h2h"
 ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("_lazy", "errors", "limits", "atomic", "workers"),
+    ("_lazy", "errors", "limits", "atomic", "workers", "fingerprints", "config_args"),
     ("track",),
     ("sim",),
     ("observations",),
