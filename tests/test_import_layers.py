@@ -91,4 +91,5 @@ def test_the_graph_command_prints_the_layers_and_no_upward_import(capsys):
     assert import_graph.main(["--strict"]) == 0
     out = capsys.readouterr().out
     assert "0 upward imports" in out and "pairs of units importing each other: none" in out
-    assert [line.split()[1] for line in out.splitlines()[1:4]] == ["_lazy", "atomic", "errors"]
+    base = import_graph.LAYERS[0]  # the table starts with the base layer's units, by name
+    assert [line.split()[1] for line in out.splitlines()[1:1 + len(base)]] == sorted(base)
