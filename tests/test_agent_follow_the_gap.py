@@ -56,7 +56,7 @@ def test_follow_the_gap_speed_batch_and_layouts():
 
 
 def test_beam_angles_match_the_simulator_and_views():
-    from f1tenth_h2h.agents.observation import scan_angles
+    from f1tenth_h2h.observations import scan_angles
     from f1tenth_h2h.sim.lidar import LidarConfig
 
     for lidar in (LidarConfig(), LidarConfig(n_beams=1080, fov=math.radians(270), layout="gym"),

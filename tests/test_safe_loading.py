@@ -52,7 +52,7 @@ def end2race_zip(tmp_path_factory):
     pytest.importorskip("sb3_contrib")
     import gymnasium as gym
 
-    from f1tenth_h2h.agents.observation import obs_to_vector
+    from f1tenth_h2h.observations import obs_to_vector
     from f1tenth_h2h.policies.network import End2RaceNet
     from f1tenth_h2h.policies.sb3_policy import recurrent_ppo_from_network
 

@@ -74,7 +74,7 @@ import numpy as np
 from numba import njit
 
 from f1tenth_h2h.agents.base import HALF_WIDTH, SPEED_MAX, STEER_LIMIT, WHEELBASE, resolve_reference
-from f1tenth_h2h.agents.observation import scan_angles
+from f1tenth_h2h.observations import scan_angles
 from f1tenth_h2h.errors import AgentError
 from f1tenth_h2h.limits import G, MU, PAPER_V_MAX
 

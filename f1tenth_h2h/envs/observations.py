@@ -10,7 +10,6 @@ from gymnasium import spaces
 
 from f1tenth_h2h.errors import SimulationError
 from f1tenth_h2h.limits import SPEED_MAX, SPEED_MIN, STEER_LIMIT
-from f1tenth_h2h.observations import flat_observation  # noqa: F401 (re-exported: training.dataset reads it here)
 
 VIEWS = ("full", "end2race")
 

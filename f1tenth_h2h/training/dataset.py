@@ -55,6 +55,7 @@ import numpy as np
 
 from f1tenth_h2h.atomic import atomic_write, write_json  # noqa: F401 (re-exported)
 from f1tenth_h2h.errors import DatasetError
+from f1tenth_h2h.observations import flat_observation
 
 FORMAT_NAME = "f1tenth_h2h.demonstrations"
 FORMAT_VERSION = 1
@@ -209,8 +210,6 @@ class DemonstrationDataset:
         End2Race flat observation), ``targets (E, T_max, 2)`` = (steer, speed) and a
         bool ``mask (E, T_max)`` that is True on real steps; padding is zero.
         """
-        from f1tenth_h2h.envs.observations import flat_observation
-
         keep = self.kept(drop_collisions)
         if not keep:
             raise DatasetError(f"{self.path}: no episodes left (drop_collisions={drop_collisions})")
