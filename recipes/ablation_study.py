@@ -12,8 +12,14 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     python recipes/ablation_study.py dagger runs/abl/dagger_T runs/abl/bc_T/policy.ckpt --teacher '{...}'
     python recipes/ablation_study.py bc runs/abl/bc_T_dag1 runs/abl/demos_T runs/abl/dagger_T \\
         --bc '{"epochs": 6, "lr": 3e-4, "lr_final": 1e-4}' --init runs/abl/bc_T/policy.ckpt
-    # 4. PPO from a BC policy, with a preset's PPO settings
+    #    BC options measured as rows: keep collided episodes but their last second, weight the
+    #    steps near the other car (see BCConfig.collided_tail, near_weight)
+    python recipes/ablation_study.py bc runs/abl/bc_tail runs/abl/demos_T runs/abl/dagger_T \
+        --bc '{"epochs": 4, "lr": 3e-4, "lr_final": 1e-4, "collided_tail": 1.0}' --init runs/abl/bc_T/policy.ckpt
+    # 4. PPO from a BC policy, with a preset's PPO settings (field overrides as JSON)
     python recipes/ablation_study.py ppo runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --preset quick
+    python recipes/ablation_study.py ppo runs/abl/ppo_std runs/abl/bc_T_dag1/policy.ckpt --preset quick \
+        --ppo '{"action_std": [0.05, 0.5]}'
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 

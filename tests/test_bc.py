@@ -45,6 +45,14 @@ def test_masked_loss_known_answer():
     assert steer.item() == pytest.approx(14 / 3) and speed.item() == pytest.approx(1400 / 3)
     assert loss.item() == pytest.approx(28.0)
     assert masked_bc_loss(pred, target, mask, speed_weight=0.0)[0].item() == pytest.approx(14 / 3)
+    weights = mask * torch.tensor([[1.0, 2.0, 1.0], [1.0, 1.0, 1.0]])  # step 2 counts twice: (1 + 8 + 9) / 4
+    assert masked_bc_loss(pred, target, weights, speed_weight=0.0)[0].item() == pytest.approx(18 / 4)
+
+
+def test_near_weight_trains_on_weighted_steps(dataset_dir, tmp_path):
+    res = train_bc(dataset_dir, tmp_path / "w", _cfg(epochs=1, near_weight=5.0, near_distance=3.0), progress=False)
+    plain = train_bc(dataset_dir, tmp_path / "p", _cfg(epochs=1), progress=False)
+    assert math.isfinite(res.final_train_loss) and res.final_train_loss != plain.final_train_loss
 
 
 def test_padding_does_not_change_the_evaluated_loss(dataset_dir):
@@ -156,7 +164,9 @@ def test_bad_input_is_a_clear_error(dataset_dir, tmp_path):
                     ({"network": {"hiden": 3}}, "unknown NetworkConfig fields ['hiden']"),
                     ({"network": {"core": "rnn"}}, "NetworkConfig.core must be one of"),
                     ({"device": "tpu"}, "BCConfig.device must be"),
-                    ({"grad_clip": 0.0}, "BCConfig.grad_clip must be None or a positive number")]:
+                    ({"grad_clip": 0.0}, "BCConfig.grad_clip must be None or a positive number"),
+                    ({"near_weight": 0.0}, "BCConfig.near_weight must be a positive finite number, got 0.0"),
+                    ({"collided_tail": -1.0}, "BCConfig.collided_tail must be None or a number of seconds >= 0")]:
         with pytest.raises(TrainingError, match=re.escape(msg)):
             BCConfig(**kw)
     with pytest.raises(TrainingError, match=re.escape("has 180 beams per scan but the network expects 90")):

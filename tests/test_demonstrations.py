@@ -120,6 +120,29 @@ def test_other_config_in_same_folder_is_refused(dataset_dir):
                                progress=False)
 
 
+def test_collided_tail_keeps_collided_episodes_without_their_last_seconds(dataset_dir):
+    ds = DemonstrationDataset(dataset_dir)
+    t = ds.outcomes()[3]["steps"]  # the collided episode
+    assert ds.kept(collided_tail=0.1) == [0, 1, 2, 3]
+    assert ds.kept(collided_tail=t * 0.025) == [0, 1, 2]  # no step would be left
+    _, _, mask = ds.as_padded_arrays(collided_tail=0.1)
+    assert mask.sum(axis=1).tolist() == [STEPS] * 3 + [t - 4]  # 0.1 s = 4 control steps
+    assert DemonstrationDataset(dataset_dir).as_padded_arrays(drop_collisions=False, collided_tail=0.1)[2].sum() \
+        == 3 * STEPS + t  # keeping every episode whole wins
+
+
+def test_near_opponent_weights_mark_the_steps_close_to_the_other_car(dataset_dir):
+    ds = DemonstrationDataset(dataset_dir)
+    w = ds.near_opponent_weights(2.5, 4.0, drop_collisions=False)
+    _, _, mask = ds.as_padded_arrays(drop_collisions=False)
+    assert w.shape == mask.shape and set(np.unique(w)) == {1.0, 4.0}
+    for row in range(len(ds)):
+        pose = ds.episode(row)["pose"]
+        near = np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T) < 2.5
+        np.testing.assert_array_equal(w[row, :len(near)] == 4.0, near)
+    assert w[3, 0] == 4.0 and w[0, 0] == 1.0  # the ram starts 1.5 m behind, the others 4 m
+
+
 def test_sequences_and_padded_arrays_drop_collisions(dataset_dir):
     ds = DemonstrationDataset(dataset_dir)
     assert ds.kept() == [0, 1, 2] and ds.kept(drop_collisions=False) == [0, 1, 2, 3]

@@ -52,6 +52,9 @@ def test_presets_are_complete_and_paper_scale_is_the_papers():
     assert (get_preset("quick_paper").expert_kwargs, get_preset("quick_paper").demo_noise_repeats) == ({}, 0)
     assert get_preset("quick").expert_kwargs and get_preset("quick").demo_noise_repeats == 1
     assert get_preset("quick").dagger_rounds == 1 and get_preset("quick_paper").dagger_rounds == 0
+    # the paper's exploration std in the paper method, our smaller one in ours
+    assert get_preset("quick_paper").ppo.action_std == (0.05, 0.5) == get_preset("paper").ppo.action_std
+    assert get_preset("quick").ppo.action_std == get_preset("quick").ppo_lstm.action_std == (0.015, 0.2)
     paper = get_preset("paper")
     assert (paper.bc.epochs, paper.bc.lr) == (500, 1e-4)
     assert (paper.ppo.iterations, paper.ppo.lr, paper.ppo.clip_range, paper.ppo.n_envs) == (500, 1e-5, 0.2, None)

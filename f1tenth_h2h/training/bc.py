@@ -71,6 +71,13 @@ class BCConfig:
         checkpoint_every: epochs between training-state saves (a crash loses at most this many).
         num_threads: torch CPU threads during training (None = torch's default).
         drop_collisions: train without the episodes that ended in a collision (the paper does).
+        collided_tail: with ``drop_collisions``, keep collided episodes but leave their last
+            ``collided_tail`` seconds out of the loss (None = drop them whole, the paper's).
+            DAgger rounds hold the teacher's labels where the learner went wrong, and many
+            of those episodes end in a collision the teacher could no longer avoid.
+        near_weight, near_distance: loss weight of the steps where the cars' centres are
+            within ``near_distance`` metres (1.0 = every step alike, the paper's). Passing is
+            a small share of the steps but where a student crashes.
         init_from: an End2Race ``.ckpt`` of this architecture to start from instead of a
             fresh network (fine-tuning, e.g. after a DAgger round); None = fresh.
     """
@@ -89,6 +96,9 @@ class BCConfig:
     checkpoint_every: int = 1
     num_threads: int | None = None
     drop_collisions: bool = True
+    collided_tail: float | None = None
+    near_weight: float = 1.0
+    near_distance: float = 1.5
     init_from: str | None = None
 
     def __post_init__(self) -> None:
@@ -116,6 +126,15 @@ class BCConfig:
         if self.grad_clip is not None and not (isinstance(self.grad_clip, (int, float))
                                                and math.isfinite(self.grad_clip) and self.grad_clip > 0):
             raise TrainingError(f"BCConfig.grad_clip must be None or a positive number, got {self.grad_clip!r}")
+        if self.collided_tail is not None and not (
+                isinstance(self.collided_tail, (int, float)) and not isinstance(self.collided_tail, bool)
+                and math.isfinite(self.collided_tail) and self.collided_tail >= 0):
+            raise TrainingError(f"BCConfig.collided_tail must be None or a number of seconds >= 0, "
+                                f"got {self.collided_tail!r}")
+        for name in ("near_weight", "near_distance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise TrainingError(f"BCConfig.{name} must be a positive finite number, got {v!r}")
         if self.variant not in VARIANTS:
             raise TrainingError(f"BCConfig.variant: unknown End2Race variant {self.variant!r}; "
                                 f"known: {', '.join(VARIANTS)}")
@@ -167,7 +186,8 @@ def masked_bc_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
 
     Args:
         pred, target: ``(E, T, 2)`` = (steer [rad], speed [m/s]).
-        mask: ``(E, T)`` bool, True on real steps; padded steps do not count at all.
+        mask: ``(E, T)`` bool, True on real steps; padded steps do not count at all. Float
+            weights work too: the losses are then weighted means.
         speed_weight: loss = ``speed_weight · speed_mse + steer_mse``.
     """
     m = mask.to(pred.dtype)
@@ -193,7 +213,7 @@ def _batches(n: int, batch_size: int, order: np.ndarray | None = None):
 def _to_device(arrays: tuple[torch.Tensor, ...], idx: np.ndarray, device: torch.device):
     """One batch on ``device``, cut to its longest episode (shorter batches run fewer GRU steps)."""
     x, y, m = (a[torch.from_numpy(idx)] for a in arrays)
-    t = int(m.sum(dim=1).max())
+    t = int((m > 0).sum(dim=1).max())  # the mask may hold loss weights
     return tuple(a[:, :t].to(device) for a in (x, y, m))
 
 
@@ -358,7 +378,10 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
     device = torch.device(resolve_device(config.device, "BCConfig"))
     with _torch_threads(config.num_threads):
         run = _open_run(folder, config, device)
-        inputs, targets, mask = ds.as_padded_arrays(drop_collisions=config.drop_collisions)
+        inputs, targets, mask = ds.as_padded_arrays(config.drop_collisions, config.collided_tail)
+        if config.near_weight != 1.0:  # the mask becomes per-step loss weights
+            mask = mask * ds.near_opponent_weights(config.near_distance, config.near_weight,
+                                                   config.drop_collisions, config.collided_tail)
         arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
         saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress)
         if not folder.file("policy.ckpt").exists() and run.best["weights"] is not None:
@@ -391,7 +414,7 @@ def _kept_episodes(ds: DemonstrationDataset | CombinedDataset, config: BCConfig)
         raise TrainingError(f"{ds.path} has {ds.config['n_beams']} beams per scan but the network expects "
                             f"{net_cfg.n_beams}; collect with beam_stride={1440 // net_cfg.n_beams} "
                             f"or set BCConfig.network={{'n_beams': {ds.config['n_beams']}}}")
-    kept = ds.kept(config.drop_collisions)
+    kept = ds.kept(config.drop_collisions, config.collided_tail)
     if not kept:
         raise TrainingError(f"{ds.path}: no episodes to train on ({len(ds)} recorded, "
                             f"none kept with drop_collisions={config.drop_collisions})")

@@ -194,23 +194,39 @@ class DemonstrationDataset:
         lo, hi = int(shard["offsets"][j]), int(shard["offsets"][j + 1])
         return {k: shard[k][lo:hi].astype(np.float32) for k in STEP_KEYS}
 
-    def kept(self, drop_collisions: bool = True) -> list[int]:
-        """Episode numbers used for training: all, or those without a collision or fault."""
+    def _tail_steps(self, collided_tail: float | None) -> int | None:
+        if collided_tail is None:
+            return None
+        return int(round(float(collided_tail) / float(self.config["sim_config"]["control_dt"])))
+
+    def kept(self, drop_collisions: bool = True, collided_tail: float | None = None) -> list[int]:
+        """Episode numbers used for training: all, or those without a collision or fault.
+
+        ``collided_tail`` (seconds) keeps collided episodes too, when they are longer than
+        that tail: `as_padded_arrays` then leaves the tail out of the mask. The teacher's
+        labels before a collision are the most informative ones of a DAgger round (it is
+        steering away from the learner's mistake); only its last moments are hopeless.
+        """
         if not drop_collisions:
             return list(range(len(self)))
-        return [i for i, e in enumerate(self._episodes) if e["outcome"] in ("overtake", "follow")]
+        tail = self._tail_steps(collided_tail)
+        return [i for i, e in enumerate(self._episodes) if e["outcome"] in ("overtake", "follow")
+                or (tail is not None and e["outcome"] == "collision" and int(e["steps"]) > tail)]
 
     def sequences(self, drop_collisions: bool = True) -> Iterator[dict[str, np.ndarray]]:
         """Whole episodes in order; by default without collided ones (excluded from BC in the paper)."""
         for i in self.kept(drop_collisions):
             yield self.episode(i)
 
-    def as_padded_arrays(self, drop_collisions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def as_padded_arrays(self, drop_collisions: bool = True,
+                         collided_tail: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """BC tensors: ``inputs (E, T_max, B + 1)`` = scan beams then own speed (the
         End2Race flat observation), ``targets (E, T_max, 2)`` = (steer, speed) and a
-        bool ``mask (E, T_max)`` that is True on real steps; padding is zero.
+        bool ``mask (E, T_max)`` that is True on real steps; padding is zero. With
+        ``collided_tail`` (see `kept`), a collided episode's last seconds are masked out.
         """
-        keep = self.kept(drop_collisions)
+        keep = self.kept(drop_collisions, collided_tail)
+        tail = self._tail_steps(collided_tail) or 0
         if not keep:
             raise DatasetError(f"{self.path}: no episodes left (drop_collisions={drop_collisions})")
         lengths = [int(self._episodes[i]["steps"]) for i in keep]
@@ -223,8 +239,26 @@ class DemonstrationDataset:
             t = len(ep["time"])
             inputs[row, :t] = flat_observation({"scan": ep["scan"], "speed": ep["speed"]})
             targets[row, :t] = ep["action"]
-            mask[row, :t] = True
+            collided = drop_collisions and self._episodes[i]["outcome"] == "collision"
+            mask[row, :t - tail if collided else t] = True
         return inputs, targets, mask
+
+    def near_opponent_weights(self, distance: float, weight: float, drop_collisions: bool = True,
+                              collided_tail: float | None = None) -> np.ndarray:
+        """``(E, T_max)`` float32 loss weights in `as_padded_arrays`' layout: ``weight`` on the
+        steps where the two cars' centres are within ``distance`` metres, 1 elsewhere.
+
+        Passing is a small share of the steps but where a student fails; weighting those
+        steps up tells BC what matters. Padding gets 1 (the mask zeroes it anyway).
+        """
+        keep = self.kept(drop_collisions, collided_tail)
+        t_max = max(int(self._episodes[i]["steps"]) for i in keep)
+        out = np.ones((len(keep), t_max), np.float32)
+        for row, i in enumerate(keep):
+            pose = self.episode(i)["pose"]
+            gap = np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T)
+            out[row, :len(gap)][gap < distance] = weight
+        return out
 
 
 README_TEMPLATE = """# Expert demonstrations ({set_name})
@@ -308,16 +342,18 @@ class CombinedDataset:
     def outcomes(self) -> list[dict]:
         return [e for p in self.parts for e in p.outcomes()]
 
-    def kept(self, drop_collisions: bool = True) -> list[int]:
+    def kept(self, drop_collisions: bool = True, collided_tail: float | None = None) -> list[int]:
         out, offset = [], 0
         for p in self.parts:
-            out += [offset + i for i in p.kept(drop_collisions)]
+            out += [offset + i for i in p.kept(drop_collisions, collided_tail)]
             offset += len(p)
         return out
 
-    def as_padded_arrays(self, drop_collisions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def as_padded_arrays(self, drop_collisions: bool = True,
+                         collided_tail: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The parts' `DemonstrationDataset.as_padded_arrays`, stacked and padded to the longest episode."""
-        arrays = [p.as_padded_arrays(drop_collisions) for p in self.parts if p.kept(drop_collisions)]
+        arrays = [p.as_padded_arrays(drop_collisions, collided_tail) for p in self.parts
+                  if p.kept(drop_collisions, collided_tail)]
         if not arrays:
             raise DatasetError(f"{self!r}: no episodes left (drop_collisions={drop_collisions})")
         t_max = max(a[0].shape[1] for a in arrays)
@@ -326,3 +362,11 @@ class CombinedDataset:
             return np.pad(x, [(0, 0), (0, t_max - x.shape[1])] + [(0, 0)] * (x.ndim - 2))
 
         return tuple(np.concatenate([pad(a[k]) for a in arrays]) for k in range(3))  # type: ignore[return-value]
+
+    def near_opponent_weights(self, distance: float, weight: float, drop_collisions: bool = True,
+                              collided_tail: float | None = None) -> np.ndarray:
+        """The parts' `DemonstrationDataset.near_opponent_weights`, stacked like `as_padded_arrays`."""
+        parts = [p.near_opponent_weights(distance, weight, drop_collisions, collided_tail) for p in self.parts
+                 if p.kept(drop_collisions, collided_tail)]
+        t_max = max(w.shape[1] for w in parts)
+        return np.concatenate([np.pad(w, [(0, 0), (0, t_max - w.shape[1])], constant_values=1.0) for w in parts])

@@ -122,6 +122,11 @@ QUICK_TEACHER = {"keep_pace": 0.7, "side_bias": 0.05}
 """`LatticePlanner` options of our teacher (measured on the full Austin grid: 98.2 % safety,
 94.9 % overtakes against the paper expert's 92.5 / 91.8; see docs/results.md)."""
 
+QUICK_PPO_STD = (0.015, 0.2)
+"""Fixed exploration std (steer rad, speed m/s) of our PPO runs (measured on the full Austin grid
+from the same BC + DAgger start: 76.8 / 74.7 % and faster laps on all four tracks, against 69.7 /
+58.5 % and slower laps at the paper's (0.05, 0.5); see docs/results.md)."""
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke", description="a seconds-long end-to-end check of every stage (CI)",
@@ -147,13 +152,15 @@ PRESETS: dict[str, Preset] = {
         # the transformer costs ~10x the GRU per epoch on a CPU, and no/linear normalisation change
         # little: paper preset only; the LSTM is what the LSTM PPO run starts from
         ablation=("mlp", "lstm"), ablation_epochs=4,
-        # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns
+        # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns;
+        # exploration std 0.015 rad / 0.2 m/s: at the paper's 0.05 / 0.5 the noisy rollouts crash
+        # 20 points more often than the policy itself, and PPO learns to slow down (docs/results.md)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
-                      learn_std=False, value_warmup=2, warmup_until_ev=0.3, max_value_warmup=6,
-                      critic_lr_scale=30.0, shuffle_scenarios=True, snapshot_every=0),
+                      action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
+                      max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, snapshot_every=0),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
-                           learn_std=False, value_warmup=2, critic_lr_scale=30.0, shuffle_scenarios=True,
-                           variant="lstm", snapshot_every=0),
+                           action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
+                           shuffle_scenarios=True, variant="lstm", snapshot_every=0),
         eval_limit=0, unseen_limit=0, trajectory_figures=4, gif=True,
     ),
     "quick_paper": Preset(
