@@ -27,7 +27,7 @@ def _card_outcomes() -> list[dict]:
 def test_weights_and_card_ship_in_the_package():
     assert WEIGHTS.is_file() and WEIGHTS.stat().st_size < 5e6
     text = MODEL_CARD.read_text()
-    assert "made by: `python recipes/end2race.py" in text and "sha256" in text
+    assert "made by: `" in text and "recipes/end2race.py --preset quick" in text and "sha256" in text
     import hashlib
 
     assert hashlib.sha256(WEIGHTS.read_bytes()).hexdigest() in text
