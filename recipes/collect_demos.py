@@ -8,10 +8,9 @@ offline). Rerun the same command after an interruption: finished shards are kept
 """
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass, field
 
-from f1tenth_h2h.config_args import add_config_arguments, config_from_arguments
+from f1tenth_h2h.config_args import parse_config
 
 
 @dataclass
@@ -28,9 +27,7 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    add_config_arguments(p, Args)
-    return config_from_arguments(Args, p.parse_args(argv))
+    return parse_config(Args, __doc__.split("\n")[0], argv)[1]
 
 
 def main() -> None:

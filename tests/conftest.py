@@ -7,7 +7,9 @@ skipped, with the reason saying what to set. ``slow`` tests stay out of the defa
 """
 from __future__ import annotations
 
+import http.server
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -82,3 +84,30 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
+
+
+@pytest.fixture()
+def archive_server():
+    """A local HTTP server for track downloads: serves ``archive_server.payload`` (bytes) at
+    ``archive_server.url`` (…/archive.tar.gz) and counts ``archive_server.requests``."""
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 (http.server API)
+            srv.requests += 1
+            body = srv.payload
+            self.send_response(200)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    srv.payload, srv.requests = b"", 0
+    srv.url = f"http://127.0.0.1:{srv.server_address[1]}/archive.tar.gz"
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    yield srv
+    srv.shutdown()
+    srv.server_close()

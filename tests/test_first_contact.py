@@ -3,7 +3,6 @@ main-guard hint, a fresh clone whose tracks download on first use, and the built
 sdist installed into fresh venvs."""
 from __future__ import annotations
 
-import http.server
 import io
 import os
 import shutil
@@ -11,7 +10,6 @@ import socket
 import subprocess
 import sys
 import tarfile
-import threading
 from pathlib import Path
 
 import pytest
@@ -110,29 +108,6 @@ def paper_archive(folder: Path) -> bytes:
     return buf.getvalue()
 
 
-@pytest.fixture()
-def archive_server(tmp_path):
-    """Serves the paper-track archive at http://127.0.0.1:<port>/archive.tar.gz."""
-    payload = paper_archive(tmp_path)
-
-    class Handler(http.server.BaseHTTPRequestHandler):
-        def do_GET(self):  # noqa: N802 (http.server API)
-            self.send_response(200)
-            self.send_header("Content-Length", str(len(payload)))
-            self.end_headers()
-            self.wfile.write(payload)
-
-        def log_message(self, *args):
-            pass
-
-    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{srv.server_address[1]}/archive.tar.gz"
-    srv.shutdown()
-    srv.server_close()
-
-
 def fresh_clone(dest: Path) -> Path:
     """The files ``git clone`` of this working tree would give (tracked and new, not ignored)."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO, capture_output=True,
@@ -147,6 +122,7 @@ def fresh_clone(dest: Path) -> Path:
 @pytest.mark.slow
 @pytest.mark.paper_tracks
 def test_fresh_clone_downloads_tracks_on_first_use(tmp_path, archive_server):
+    archive_server.payload = paper_archive(tmp_path)
     if shutil.which("git") is None or not (REPO / ".git").exists():
         pytest.skip("needs a git checkout")
     clone = fresh_clone(tmp_path / "clone")
@@ -160,7 +136,7 @@ def test_fresh_clone_downloads_tracks_on_first_use(tmp_path, archive_server):
     assert offline.returncode == 2 and "[end2race] error: track 'Austin' is not on disk" in offline.stderr
     assert "Traceback" not in offline.stderr and not (tmp_path / "run").exists()
     online = subprocess.run(recipe, cwd=clone, capture_output=True, text=True, timeout=900,
-                            env={**env, lookup.ENV_ARCHIVE_URL: archive_server})
+                            env={**env, lookup.ENV_ARCHIVE_URL: archive_server.url})
     assert online.returncode == 0, online.stderr[-3000:]
     assert (tmp_path / "cache" / "tracks" / "Austin" / "Austin_map.yaml").is_file()
     assert (tmp_path / "run" / "demos").is_dir() and "stage demos done" in online.stdout

@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import hashlib
-import http.server
 import io
 import os
 import re
 import socket
 import tarfile
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -64,32 +62,6 @@ def make_archive(root: Path, tracks: dict[str, Track], extra: dict[str, bytes] |
             info.size = len(data)
             tar.addfile(info, io.BytesIO(data))
     return buf.getvalue()
-
-
-@pytest.fixture()
-def server():
-    """Serve ``server.payload`` at http://127.0.0.1:<port>/archive.tar.gz; counts requests."""
-
-    class Handler(http.server.BaseHTTPRequestHandler):
-        def do_GET(self):  # noqa: N802 (http.server API)
-            srv.requests += 1
-            body = srv.payload
-            self.send_response(200)
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *args):
-            pass
-
-    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-    srv.payload, srv.requests = b"", 0
-    srv.url = f"http://127.0.0.1:{srv.server_address[1]}/archive.tar.gz"
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    srv.server_close()
 
 
 def closed_port_url() -> str:
@@ -178,62 +150,62 @@ def test_known_but_offline_says_how_to_provide():
 
 
 # --- download ----------------------------------------------------------------------------
-def test_download_unpacks_atomically_and_load_uses_it(tmp_path, server, rings):
-    server.payload = make_archive(tmp_path / "build", {"Ring": rings[6.0]})
-    dest = download_tracks(url=server.url, sha256=sha(server.payload), progress=False, manifest={})
+def test_download_unpacks_atomically_and_load_uses_it(tmp_path, archive_server, rings):
+    archive_server.payload = make_archive(tmp_path / "build", {"Ring": rings[6.0]})
+    dest = download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=False, manifest={})
     assert dest == tmp_path / "cache" / "tracks"
     assert (dest / "Ring" / "Ring_map.png").is_file() and (dest / lookup.MARKER).is_file()
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["tracks"]  # no temp left
     assert load_track("Ring").length == pytest.approx(2 * np.pi * 6.0, rel=1e-4)
     # already there: no second request unless forced
-    assert download_tracks(url=server.url, sha256=sha(server.payload), progress=False, manifest={}) == dest
-    assert server.requests == 1
-    server.payload = make_archive(tmp_path / "build2", {"Ring2": rings[5.0]})
-    download_tracks(url=server.url, sha256=sha(server.payload), progress=True, manifest={}, force=True)
-    assert server.requests == 2
+    assert download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=False, manifest={}) == dest
+    assert archive_server.requests == 1
+    archive_server.payload = make_archive(tmp_path / "build2", {"Ring2": rings[5.0]})
+    download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=True, manifest={}, force=True)
+    assert archive_server.requests == 2
     assert sorted(p.name for p in dest.iterdir()) == [lookup.MARKER, "Ring2"]
 
 
-def test_manifest_verifies_when_archive_sha_unknown(tmp_path, server, rings):
-    server.payload = make_archive(tmp_path / "build", {"Ring": rings[5.0]})
+def test_manifest_verifies_when_archive_sha_unknown(tmp_path, archive_server, rings):
+    archive_server.payload = make_archive(tmp_path / "build", {"Ring": rings[5.0]})
     top = tmp_path / "build" / f"f1tenth_racetracks-{COMMIT}"
     good = {"Ring/Ring_map.yaml": sha((top / "Ring" / "Ring_map.yaml").read_bytes())}
-    dest = download_tracks(url=server.url, progress=False, manifest=good)
+    dest = download_tracks(url=archive_server.url, progress=False, manifest=good)
     assert (dest / "Ring" / "Ring_centerline.csv").is_file()
 
     cache2 = tmp_path / "cache2"
     with pytest.raises(DownloadError, match=re.escape("Ring/Ring_map.yaml has sha256")):
-        download_tracks(cache2 / "tracks", url=server.url, progress=False, manifest={"Ring/Ring_map.yaml": "0" * 64})
+        download_tracks(cache2 / "tracks", url=archive_server.url, progress=False, manifest={"Ring/Ring_map.yaml": "0" * 64})
     with pytest.raises(DownloadError, match=re.escape("lacks Austin/Austin_centerline.csv (required by the track manifest)")):
-        download_tracks(cache2 / "tracks", url=server.url, progress=False)  # default: paper-track manifest
+        download_tracks(cache2 / "tracks", url=archive_server.url, progress=False)  # default: paper-track manifest
     assert list(cache2.iterdir()) == []
     with pytest.raises(DownloadError, match="nothing to verify"):
-        download_tracks(cache2 / "tracks", url=server.url, progress=False, manifest={})
+        download_tracks(cache2 / "tracks", url=archive_server.url, progress=False, manifest={})
 
 
-def test_sha_mismatch_leaves_nothing(tmp_path, server, rings, monkeypatch):
-    server.payload = make_archive(tmp_path / "build", {"Ring": rings[5.0]})
-    with pytest.raises(DownloadError, match=re.escape(f"sha256 mismatch for {server.url}: expected {'a' * 64}, got {sha(server.payload)}")):
-        download_tracks(url=server.url, sha256="A" * 64, progress=False, manifest={})
+def test_sha_mismatch_leaves_nothing(tmp_path, archive_server, rings, monkeypatch):
+    archive_server.payload = make_archive(tmp_path / "build", {"Ring": rings[5.0]})
+    with pytest.raises(DownloadError, match=re.escape(f"sha256 mismatch for {archive_server.url}: expected {'a' * 64}, got {sha(archive_server.payload)}")):
+        download_tracks(url=archive_server.url, sha256="A" * 64, progress=False, manifest={})
     assert list((tmp_path / "cache").iterdir()) == []
     monkeypatch.setenv(lookup.ENV_ARCHIVE_SHA256, "b" * 64)  # the env var is honoured too
     with pytest.raises(DownloadError, match="sha256 mismatch"):
-        download_tracks(url=server.url, progress=False, manifest={})
+        download_tracks(url=archive_server.url, progress=False, manifest={})
     with pytest.raises(DownloadError, match="sha256 must be 64 hex digits"):
-        download_tracks(url=server.url, sha256="abc", progress=False, manifest={})
+        download_tracks(url=archive_server.url, sha256="abc", progress=False, manifest={})
 
 
-def test_bad_archives_are_rejected(tmp_path, server, rings):
-    server.payload = b"not a tarball"
+def test_bad_archives_are_rejected(tmp_path, archive_server, rings):
+    archive_server.payload = b"not a tarball"
     with pytest.raises(DownloadError, match="not a readable .tar.gz archive"):
-        download_tracks(url=server.url, sha256=sha(server.payload), progress=False, manifest={})
-    server.payload = make_archive(tmp_path / "b1", {"Ring": rings[5.0]}, extra={"../evil.txt": b"x"})
+        download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=False, manifest={})
+    archive_server.payload = make_archive(tmp_path / "b1", {"Ring": rings[5.0]}, extra={"../evil.txt": b"x"})
     with pytest.raises(DownloadError, match="not a readable .tar.gz archive"):
-        download_tracks(url=server.url, sha256=sha(server.payload), progress=False, manifest={})
+        download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=False, manifest={})
     assert not (tmp_path / "evil.txt").exists() and not (tmp_path / "cache" / "evil.txt").exists()
-    server.payload = make_archive(tmp_path / "b2", {})
+    archive_server.payload = make_archive(tmp_path / "b2", {})
     with pytest.raises(DownloadError, match="holds no track folders"):
-        download_tracks(url=server.url, sha256=sha(server.payload), progress=False, manifest={})
+        download_tracks(url=archive_server.url, sha256=sha(archive_server.payload), progress=False, manifest={})
     assert list((tmp_path / "cache").iterdir()) == []
 
 
@@ -249,14 +221,14 @@ def test_offline_download_error_and_load_track_hint(monkeypatch):
     assert "f1tenth-h2h tracks download" in msg and isinstance(info.value.__cause__, DownloadError)
 
 
-def test_load_track_downloads_known_names(tmp_path, server, rings, monkeypatch):
-    server.payload = make_archive(tmp_path / "build", {"Ring": rings[7.0]})
+def test_load_track_downloads_known_names(tmp_path, archive_server, rings, monkeypatch):
+    archive_server.payload = make_archive(tmp_path / "build", {"Ring": rings[7.0]})
     monkeypatch.setattr(lookup, "KNOWN_TRACKS", lookup.KNOWN_TRACKS + ("Ring",))
     monkeypatch.setattr(lookup, "PAPER_TRACK_MANIFEST", {})
-    monkeypatch.setenv(lookup.ENV_ARCHIVE_URL, server.url)
-    monkeypatch.setenv(lookup.ENV_ARCHIVE_SHA256, sha(server.payload))
+    monkeypatch.setenv(lookup.ENV_ARCHIVE_URL, archive_server.url)
+    monkeypatch.setenv(lookup.ENV_ARCHIVE_SHA256, sha(archive_server.payload))
     track = load_track("Ring")
-    assert track.length == pytest.approx(2 * np.pi * 7.0, rel=1e-4) and server.requests == 1
+    assert track.length == pytest.approx(2 * np.pi * 7.0, rel=1e-4) and archive_server.requests == 1
 
 
 def test_cache_dir_resolution(tmp_path, monkeypatch):

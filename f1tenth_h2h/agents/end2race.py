@@ -43,15 +43,10 @@ def End2RaceAgent(*, device: str = "cpu", speed_scale: float = 1.0, **_: Any) ->
         raise AgentError(f"end2race speed_scale must be in (0, 1.5], got {speed_scale!r}")
 
     class _End2Race(LearnedAgent):
-        name = "end2race"
-
         def act_batch(self, obs: dict) -> np.ndarray:
             out = np.array(super().act_batch(obs), dtype=np.float64)
             out[:, 1] *= speed_scale
-            return out
-
-        def act(self, obs: dict) -> np.ndarray:
-            return self.act_batch({key: np.asarray(value)[None] for key, value in obs.items()})[0]
+            return out  # LearnedAgent.act goes through act_batch, so one car is scaled too
 
     agent = _End2Race(WEIGHTS, device=device)
     agent.name = "end2race"

@@ -300,4 +300,4 @@ class LearnedAgent:
 
     def act(self, obs: dict) -> np.ndarray:
         """``(steer, speed)`` for one car."""
-        return self.runner.act({key: np.asarray(value)[None] for key, value in obs.items()})[0]
+        return self.act_batch({key: np.asarray(value)[None] for key, value in obs.items()})[0]

@@ -265,18 +265,17 @@ class HeadToHeadWorlds:
             before_step(actions)
         return self.step(actions, faults=faults)
 
-    def step_infos(self, worlds: np.ndarray | None = None) -> list[dict[str, float]]:
-        """Per-step info of each world (all by default): progress of both cars, gap, time.
+    def step_infos(self) -> list[dict[str, float]]:
+        """Per-step info of each world: progress of both cars, gap, time.
 
         ``gap`` is metres the ego is ahead of the opponent along the centerline (negative
         behind), the quantity the episode outcome is decided on.
         """
         st = self.stats
-        idx = np.arange(self.n_worlds) if worlds is None else np.asarray(worlds, dtype=np.intp)
-        gap = st.progress[idx, EGO] - st.delta_s0[idx] - st.progress[idx, OPPONENT]
-        t = st.steps[idx] * self.config.control_dt
-        return [{"progress": float(st.progress[w, EGO]), "opponent_progress": float(st.progress[w, OPPONENT]),
-                 "gap": float(g), "time": float(tw)} for w, g, tw in zip(idx, gap, t)]
+        gap = st.progress[:, EGO] - st.delta_s0 - st.progress[:, OPPONENT]
+        t = st.steps * self.config.control_dt
+        columns = (st.progress[:, EGO].tolist(), st.progress[:, OPPONENT].tolist(), gap.tolist(), t.tolist())
+        return [{"progress": p, "opponent_progress": q, "gap": g, "time": tw} for p, q, g, tw in zip(*columns)]
 
     def outcome(self, w: int, fault: str | None = None) -> dict[str, Any]:
         """The outcome record of world ``w`` as it stands now."""

@@ -49,7 +49,7 @@ import warnings
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -184,15 +184,15 @@ class DemonstrationDataset:
             self._shards[name] = read_shard(self.path / name)
         return self._shards[name]
 
-    def episode(self, i: int) -> dict[str, np.ndarray]:
-        """Arrays of episode ``i``, each ``(T, ...)``; scans upcast to float32."""
+    def episode(self, i: int, keys: Sequence[str] = STEP_KEYS) -> dict[str, np.ndarray]:
+        """Arrays ``keys`` of episode ``i``, each ``(T, ...)``; scans upcast to float32."""
         if not -len(self) <= i < len(self):
             raise IndexError(f"episode {i} out of range for a dataset of {len(self)} episodes")
         e = self._episodes[i]
         shard = self._shard(e["shard"])
         j = e["shard_episode"]
         lo, hi = int(shard["offsets"][j]), int(shard["offsets"][j + 1])
-        return {k: shard[k][lo:hi].astype(np.float32) for k in STEP_KEYS}
+        return {k: shard[k][lo:hi].astype(np.float32) for k in keys}
 
     def _tail_steps(self, collided_tail: float | None) -> int | None:
         if collided_tail is None:
@@ -235,8 +235,8 @@ class DemonstrationDataset:
         targets = np.zeros((len(keep), t_max, 2), np.float32)
         mask = np.zeros((len(keep), t_max), bool)
         for row, i in enumerate(keep):
-            ep = self.episode(i)
-            t = len(ep["time"])
+            ep = self.episode(i, ("scan", "speed", "action"))
+            t = len(ep["action"])
             inputs[row, :t] = flat_observation({"scan": ep["scan"], "speed": ep["speed"]})
             targets[row, :t] = ep["action"]
             collided = drop_collisions and self._episodes[i]["outcome"] == "collision"
@@ -255,10 +255,17 @@ class DemonstrationDataset:
         t_max = max(int(self._episodes[i]["steps"]) for i in keep)
         out = np.ones((len(keep), t_max), np.float32)
         for row, i in enumerate(keep):
-            pose = self.episode(i)["pose"]
+            pose = self.episode(i, ("pose",))["pose"]  # not the scans
             gap = np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T)
             out[row, :len(gap)][gap < distance] = weight
         return out
+
+
+def _stack_padded(arrays: list[np.ndarray], fill: float = 0.0) -> np.ndarray:
+    """Concatenate ``(E_i, T_i, ...)`` arrays along episodes, padding time to the longest with ``fill``."""
+    t_max = max(a.shape[1] for a in arrays)
+    return np.concatenate([np.pad(a, [(0, 0), (0, t_max - a.shape[1])] + [(0, 0)] * (a.ndim - 2), constant_values=fill)
+                           for a in arrays])
 
 
 README_TEMPLATE = """# Expert demonstrations ({set_name})
@@ -352,21 +359,17 @@ class CombinedDataset:
     def as_padded_arrays(self, drop_collisions: bool = True,
                          collided_tail: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The parts' `DemonstrationDataset.as_padded_arrays`, stacked and padded to the longest episode."""
-        arrays = [p.as_padded_arrays(drop_collisions, collided_tail) for p in self.parts
-                  if p.kept(drop_collisions, collided_tail)]
-        if not arrays:
+        parts = self._parts_with_episodes(drop_collisions, collided_tail)
+        if not parts:
             raise DatasetError(f"{self!r}: no episodes left (drop_collisions={drop_collisions})")
-        t_max = max(a[0].shape[1] for a in arrays)
+        arrays = [p.as_padded_arrays(drop_collisions, collided_tail) for p in parts]
+        return tuple(_stack_padded([a[k] for a in arrays]) for k in range(3))  # type: ignore[return-value]
 
-        def pad(x: np.ndarray) -> np.ndarray:
-            return np.pad(x, [(0, 0), (0, t_max - x.shape[1])] + [(0, 0)] * (x.ndim - 2))
-
-        return tuple(np.concatenate([pad(a[k]) for a in arrays]) for k in range(3))  # type: ignore[return-value]
+    def _parts_with_episodes(self, drop_collisions: bool, collided_tail: float | None) -> list[DemonstrationDataset]:
+        return [p for p in self.parts if p.kept(drop_collisions, collided_tail)]
 
     def near_opponent_weights(self, distance: float, weight: float, drop_collisions: bool = True,
                               collided_tail: float | None = None) -> np.ndarray:
         """The parts' `DemonstrationDataset.near_opponent_weights`, stacked like `as_padded_arrays`."""
-        parts = [p.near_opponent_weights(distance, weight, drop_collisions, collided_tail) for p in self.parts
-                 if p.kept(drop_collisions, collided_tail)]
-        t_max = max(w.shape[1] for w in parts)
-        return np.concatenate([np.pad(w, [(0, 0), (0, t_max - w.shape[1])], constant_values=1.0) for w in parts])
+        return _stack_padded([p.near_opponent_weights(distance, weight, drop_collisions, collided_tail)
+                              for p in self._parts_with_episodes(drop_collisions, collided_tail)], fill=1.0)

@@ -33,7 +33,7 @@ from f1tenth_h2h.atomic import write_json
 from f1tenth_h2h.errors import TrainingError
 from f1tenth_h2h.evaluation.tables import NOVEL_TRACKS, PAPER_TRACKS
 from f1tenth_h2h.training.bc import BCConfig
-from f1tenth_h2h.training.demonstrations import ActionNoise
+from f1tenth_h2h.training.demonstrations import ActionNoise, LearnerDriving
 from f1tenth_h2h.training.ppo import PPOConfig
 
 STAGES = ("demos", "bc", "dagger", "ablation", "ppo", "evaluate")
@@ -86,9 +86,9 @@ class Preset:
     demo_noise_repeats: int = 0
     dagger_rounds: int = 0
     dagger_bc: BCConfig | None = None
-    dagger_steer_gap: float = 0.1
-    dagger_speed_gap: float = 1.5
-    dagger_hold: int = 20
+    dagger_steer_gap: float = LearnerDriving.steer_gap
+    dagger_speed_gap: float = LearnerDriving.speed_gap
+    dagger_hold: int = LearnerDriving.hold
     bc: BCConfig = field(default_factory=BCConfig)
     ablation: tuple[str, ...] = ("no_norm", "linear_norm", "mlp", "transformer", "lstm")
     ablation_epochs: int | None = None
