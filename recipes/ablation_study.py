@@ -10,6 +10,7 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     python recipes/ablation_study.py bc runs/abl/bc_T runs/abl/demos_T
     # 3. a DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
     python recipes/ablation_study.py dagger runs/abl/dagger_T runs/abl/bc_T/policy.ckpt --teacher '{...}'
+    #    (--driving '{"hold": 80, "blend": 10}': when and how the teacher takes over, see LearnerDriving)
     python recipes/ablation_study.py bc runs/abl/bc_T_dag1 runs/abl/demos_T runs/abl/dagger_T \\
         --bc '{"epochs": 6, "lr": 3e-4, "lr_final": 1e-4}' --init runs/abl/bc_T/policy.ckpt
     #    BC options measured as rows: keep collided episodes but their last second, weight the
@@ -55,7 +56,7 @@ def dagger(args: argparse.Namespace) -> None:
 
     collect_demonstrations(load_scenario_set(args.set), args.out, expert="lattice", workers=args.workers,
                            chunk_size=40, expert_kwargs=json.loads(args.teacher) or None,
-                           noise=LearnerDriving(args.policy), noise_repeats=1, clean=False, progress=True)
+                           noise=LearnerDriving(args.policy, **json.loads(args.driving)), noise_repeats=1, clean=False, progress=True)
     print(DemonstrationDataset(args.out).summary())
 
 
@@ -119,6 +120,7 @@ def main() -> None:
     d.add_argument("out")
     d.add_argument("policy")
     d.add_argument("--teacher", **teacher)
+    d.add_argument("--driving", default="{}", help="LearnerDriving options (steer_gap, speed_gap, hold, blend), JSON")
     for q in (c, d):
         q.add_argument("--set", default="austin_grid_v1")
         q.add_argument("--workers", type=int, default=2)

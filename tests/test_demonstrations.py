@@ -288,3 +288,33 @@ def test_learner_driving_records_only_the_repeats_with_expert_labels(tmp_path):
         demos.LearnerDriving(str(tmp_path / "missing.ckpt"))
     with pytest.raises(ValueError, match="clean=False"):
         _collect(tmp_path / "none", clean=False)
+
+
+def test_learner_driving_blend_ramps_each_hand_over(tmp_path):
+    """blend=k: the driven action moves 1/k of the way to the expert's per step while it holds, and back after."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_h2h.agents.learned import LearnedAgent
+    from f1tenth_h2h.policies.checkpoint import save_policy
+    from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig
+
+    torch.manual_seed(0)
+    path = str(save_policy(tmp_path / "learner.ckpt", End2RaceNet(NetworkConfig(hidden=16))))
+    obs = {"scan": np.full((2, SimConfig().lidar.n_beams), 4.0, np.float32), "speed": np.array([[3.0], [3.0]])}
+    shadow = LearnedAgent(path)  # the same learner, stepped alongside, gives the learner's action each step
+    perturb = demos.LearnerDriving(path, steer_gap=0.05, speed_gap=0.5, hold=3, blend=2).perturber(
+        np.array([True, False]), 0.025, seed=0)
+    shares = []
+    for t in range(7):
+        mine = shadow.act_batch(obs)
+        # the expert disagrees at t = 0 only, and stays a little off the learner after
+        expert = mine + (np.array([0.3, 3.0]) if t == 0 else np.array([0.01, 0.1]))
+        driven = expert.copy()
+        perturb(driven, obs)
+        np.testing.assert_array_equal(driven[1], expert[1])  # worlds the learner does not drive are untouched
+        w = (driven[0] - mine[0]) / (expert[0] - mine[0])
+        assert np.allclose(w, w[0], atol=1e-6)
+        shares.append(round(float(w[0]), 6))
+    # held at t = 0, 1, 2 (hold 3): the share ramps up by 1/2 a step, then down by 1/2 a step
+    assert shares[:5] == [0.5, 1.0, 1.0, 0.5, 0.0]
+    with pytest.raises(ValueError, match="blend"):
+        demos.LearnerDriving(path, blend=-1)

@@ -101,12 +101,17 @@ class LearnerDriving:
         policy: path of the learner's ``.ckpt``.
         steer_gap, speed_gap: disagreement that hands control to the expert.
         hold: control steps the expert then keeps it (20 = 0.5 s at 40 Hz).
+        blend: control steps over which each hand-over is ramped (0 = a switch). The
+            driven action moves from the learner's to the expert's by ``1/blend`` of the way
+            per step, and back the same way when the hold ends; a switch at racing speed is
+            a steering step at the friction limit, which sends the car into the wall.
     """
 
     policy: str
     steer_gap: float = 0.1
     speed_gap: float = 1.5
     hold: int = 20
+    blend: int = 0
 
     def __post_init__(self) -> None:
         if not Path(self.policy).is_file():
@@ -115,8 +120,10 @@ class LearnerDriving:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"LearnerDriving.{name} must be a positive number, got {v!r}")
-        if isinstance(self.hold, bool) or not isinstance(self.hold, int) or self.hold < 0:
-            raise ValueError(f"LearnerDriving.hold must be an integer >= 0, got {self.hold!r}")
+        for name in ("hold", "blend"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"LearnerDriving.{name} must be an integer >= 0, got {v!r}")
 
     def perturber(self, driven: np.ndarray, control_dt: float, seed: int) -> Callable[[np.ndarray, dict], None]:
         """The ``perturb`` hook of `run_chunk`: the learner's action where ``driven``, unless the expert holds."""
@@ -125,15 +132,19 @@ class LearnerDriving:
         learner = LearnedAgent(self.policy)
         mask = np.asarray(driven, bool)
         expert_left = np.zeros(len(mask), np.int64)
+        share = np.zeros(len(mask))  # the expert's share of the driven action (blend > 0)
         gap = np.array([self.steer_gap, self.speed_gap])
+        rate = 1.0 / self.blend if self.blend else 1.0
 
         def perturb(actions: np.ndarray, obs: dict) -> None:
             mine = np.asarray(learner.act_batch(obs), dtype=np.float64)
             take_over = mask & (np.abs(mine - actions) > gap).any(axis=1)
             expert_left[take_over] = self.hold
-            learner_drives = mask & (expert_left == 0)
+            expert_holds = expert_left > 0
             expert_left[:] = np.maximum(expert_left - 1, 0)
-            actions[learner_drives] = mine[learner_drives]
+            share[:] = np.clip(share + np.where(expert_holds, rate, -rate), 0.0, 1.0)
+            w = share[mask, None]
+            actions[mask] = w * actions[mask] + (1.0 - w) * mine[mask]
 
         return perturb
 
