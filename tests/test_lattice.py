@@ -201,3 +201,22 @@ def test_keep_pace_blocks_the_cut_back_while_a_car_is_alongside(stadium):
         LatticePlanner(reference=stadium, keep_pace=1.5)
     with pytest.raises(AgentError, match="side_bias"):
         LatticePlanner(reference=stadium, side_bias=-1.0)
+
+
+def test_replan_gap_restarts_the_plan_from_where_the_car_is(stadium):
+    """A car put 0.5 m off its plan (as when a student drove it there): the paper's planner (gap
+    0.8 m) continues its plan from the line, so Pure Pursuit must turn back 0.5 m; with a 0.25 m
+    gap the new plan starts at the car's measured offset."""
+    start, moved = np.array([X0, 0.0, 0.0]), np.array([X0 + 0.15, 0.5, 0.0])
+    plan_start = {}
+    for gap in (0.8, 0.25):
+        agent = LatticePlanner(reference=stadium, replan_gap=gap)
+        agent.act(_obs(synthetic_scan(WALLS, start, 1440), 7.5, pose=start))
+        assert agent._prev[0, 2] == pytest.approx(0.0, abs=1e-6)
+        steer, _ = agent.act(_obs(synthetic_scan(WALLS, moved, 1440), 7.5, pose=moved))
+        plan_start[gap] = (float(agent._prev[0, 2]), float(steer))
+    assert plan_start[0.8][0] == pytest.approx(0.0, abs=0.02)
+    assert plan_start[0.25][0] == pytest.approx(0.5, abs=0.02)
+    assert abs(plan_start[0.25][1]) < abs(plan_start[0.8][1])  # a gentler turn back
+    with pytest.raises(AgentError, match="replan_gap"):
+        LatticePlanner(reference=stadium, replan_gap=0.0)

@@ -473,6 +473,11 @@ class LatticePlanner:
             speed (the point is queried ``(1 − ρ)·Δs`` ahead instead of ``Δs``); the worse of
             the two counts. With ``ρ > 0`` a car alongside blocks a lateral move toward it,
             so the planner does not cut back before it is clear (0 = the paper's expert).
+        replan_gap: m. A new plan continues the previous one unless the car is more than
+            this far off it; then it starts from the car's measured offset. A teacher that
+            labels (or takes over from) a student's driving is far off its own plan, and at
+            racing speed Pure Pursuit's turn back onto a plan 0.5 m away is a slide into the
+            wall; a smaller gap re-plans from where the car is (0.8 = the paper's expert).
 
     Attributes:
         last_plan: details of the latest call (offsets, speed scales, ``speed_term``,
@@ -506,6 +511,7 @@ class LatticePlanner:
         lookahead_curvature: float = 3.0,
         side_bias: float = 0.0,
         keep_pace: float = 0.0,
+        replan_gap: float = 0.8,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE
 
@@ -521,7 +527,7 @@ class LatticePlanner:
         brake = A_BRAKE if brake is None else brake
         lo_len, hi_len = lateral_length
         positive = dict(lateral_time=lateral_time, a_lat=a_lat, accel=accel, brake=brake, wheelbase=wheelbase,
-                        corridor=corridor, lateral_length_min=lo_len)
+                        corridor=corridor, lateral_length_min=lo_len, replan_gap=replan_gap)
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise AgentError(f"LatticePlanner {key} must be a positive number, got {value!r}")
@@ -547,7 +553,7 @@ class LatticePlanner:
             kappa_max=math.tan(STEER_LIMIT) / wheelbase, a_lat=a_lat, edge=half_width + edge_margin,
             range_max=range_max, lookahead_min=lo_ahead, lookahead_gain=gain_ahead, lookahead_max=hi_ahead,
             wheelbase=wheelbase, steer_limit=STEER_LIMIT, tie_centre=2e-3, tie_switch=1e-3, speed_cap=cap,
-            reinit=0.8, lookahead_curvature=lookahead_curvature, side_bias=side_bias, keep_pace=keep_pace)
+            reinit=replan_gap, lookahead_curvature=lookahead_curvature, side_bias=side_bias, keep_pace=keep_pace)
         self.params = PlannerParams(**{key: float(value) for key, value in numbers.items()})
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None

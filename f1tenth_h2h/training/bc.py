@@ -39,6 +39,7 @@ from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
 from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
+from f1tenth_h2h.training.windows import episode_windows, gather_windows, window_forward
 from f1tenth_h2h.training.runs import RunFolder, config_differences, config_from_dict, resolve_device, write_curve
 
 STATE_FORMAT = "f1tenth_h2h.bc_state"
@@ -61,7 +62,12 @@ class BCConfig:
         lr_final: if set, the rate decays along a cosine from ``lr`` (first epoch) to this
             (last epoch); None = constant (the paper's). A high start with a decay learns
             in far fewer epochs than a constant rate, which is what CPU presets need.
-        batch_size: whole episodes per optimiser step.
+        batch_size: whole episodes per optimiser step (windows, with ``chunk_steps``).
+        chunk_steps: if set, train on windows of this many steps instead of whole episodes
+            (truncated backpropagation through time, `f1tenth_h2h.training.windows`): about
+            twice the samples/s of whole episodes on a CPU. Validation stays on whole episodes.
+        burn_in: with ``chunk_steps``, steps run without gradients before each window to
+            rebuild its recurrent state (at most ``chunk_steps``).
         val_fraction: share of the (kept) episodes held out for validation, split by a
             seeded shuffle; 0 = no validation set (the best epoch is then the lowest train loss).
         speed_weight: weight of the speed MSE against the steering MSE (paper: 0.05).
@@ -99,6 +105,8 @@ class BCConfig:
     collided_tail: float | None = None
     near_weight: float = 1.0
     near_distance: float = 1.5
+    chunk_steps: int | None = None
+    burn_in: int = 40
     init_from: str | None = None
 
     def __post_init__(self) -> None:
@@ -131,6 +139,11 @@ class BCConfig:
                 and math.isfinite(self.collided_tail) and self.collided_tail >= 0):
             raise TrainingError(f"BCConfig.collided_tail must be None or a number of seconds >= 0, "
                                 f"got {self.collided_tail!r}")
+        if self.chunk_steps is not None:
+            positive_int("chunk_steps")
+        if isinstance(self.burn_in, bool) or not isinstance(self.burn_in, int) or not (
+                0 <= self.burn_in <= (self.chunk_steps or self.burn_in)):
+            raise TrainingError(f"BCConfig.burn_in must be an integer in [0, chunk_steps], got {self.burn_in!r}")
         for name in ("near_weight", "near_distance"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -272,6 +285,31 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
         return {"loss": math.nan, "steer_mse": math.nan, "speed_mse": math.nan}
     steer_mse, speed_mse = steer_sum / steps, speed_sum / steps
     return {"loss": speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
+
+
+def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: np.ndarray, config: BCConfig,
+                      device: torch.device, optimizer: torch.optim.Optimizer, epoch: int) -> dict[str, float]:
+    """One training pass over the windows of the episodes ``rows`` (`f1tenth_h2h.training.windows`)."""
+    lengths = (arrays[2] > 0).sum(dim=1).numpy()
+    win_rows, starts = episode_windows(lengths, rows, config.chunk_steps, _epoch_seed(config.seed, epoch))
+    steer_sum = speed_sum = 0.0
+    steps = 0
+    for lo in range(0, len(win_rows), config.batch_size):
+        burn, x, y, m, at_start = gather_windows(arrays, win_rows[lo:lo + config.batch_size],
+                                                 starts[lo:lo + config.batch_size], config.chunk_steps,
+                                                 config.burn_in, device)
+        loss, steer, speed = masked_bc_loss(window_forward(net, burn, x, at_start), y, m, config.speed_weight)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
+        optimizer.step()
+        n = float(m.sum())
+        steer_sum += float(steer.detach()) * n
+        speed_sum += float(speed.detach()) * n
+        steps += n
+    steer_mse, speed_mse = steer_sum / max(steps, 1), speed_sum / max(steps, 1)
+    return {"loss": config.speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
 
 
 # ------------------------------------------------------------------ training
@@ -511,8 +549,11 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
     for group in run.optimizer.param_groups:
         group["lr"] = epoch_lr(config, epoch)
     run.net.train()
-    tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
-                    run.optimizer, config.grad_clip)
+    if config.chunk_steps:
+        tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch)
+    else:
+        tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
+                        run.optimizer, config.grad_clip)
     run.net.eval()
     va = _run_epoch(run.net, arrays, val_rows, config.batch_size, device, config.speed_weight)
     row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],

@@ -62,6 +62,7 @@ class Preset:
             on from that policy over all data so far for ``dagger_bc``'s epochs.
         dagger_bc: BC settings of the DAgger fine-tunes (None = ``bc``).
         dagger_steer_gap, dagger_speed_gap, dagger_hold: when the teacher takes over.
+        dagger_blend: steps over which each hand-over is ramped (0 = a switch).
         bc: the GRU policy's BC settings.
         ablation: variants trained like ``bc`` for the ablation table (``lstm`` is also
             what the LSTM PPO run starts from).
@@ -89,6 +90,7 @@ class Preset:
     dagger_steer_gap: float = LearnerDriving.steer_gap
     dagger_speed_gap: float = LearnerDriving.speed_gap
     dagger_hold: int = LearnerDriving.hold
+    dagger_blend: int = LearnerDriving.blend
     bc: BCConfig = field(default_factory=BCConfig)
     ablation: tuple[str, ...] = ("no_norm", "linear_norm", "mlp", "transformer", "lstm")
     ablation_epochs: int | None = None
@@ -304,7 +306,7 @@ def stage_dagger(preset: Preset, paths: RunPaths, *, workers: int = 2, progress:
         if not policy.is_file():
             raise TrainingError(f"DAgger round {r} needs the policy {policy}; run the bc stage first")
         driving = LearnerDriving(str(policy), steer_gap=preset.dagger_steer_gap, speed_gap=preset.dagger_speed_gap,
-                                 hold=preset.dagger_hold)
+                                 hold=preset.dagger_hold, blend=preset.dagger_blend)
         collect_demonstrations(scenarios, paths.dagger_demos(r), expert="lattice", workers=workers,
                                chunk_size=min(40, len(scenarios)), progress=progress,
                                expert_kwargs=dict(preset.expert_kwargs) or None, noise=driving, noise_repeats=1,
