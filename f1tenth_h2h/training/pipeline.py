@@ -129,11 +129,16 @@ QUICK_PPO_STD = (0.015, 0.2)
 from the same BC + DAgger start: 76.8 / 74.7 % and faster laps on all four tracks, against 69.7 /
 58.5 % and slower laps at the paper's (0.05, 0.5); see docs/results.md)."""
 
+QUICK_BC = BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=32, chunk_steps=80, burn_in=40,
+                    checkpoint_every=1)
+"""BC of our quick preset: truncated-BPTT windows (measured on the full Austin grid: 78.1 / 75.1 % after
+20 epochs in 482 s, against 76.7 / 71.5 % for 12 whole-episode epochs in 450-510 s; docs/results.md)."""
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke", description="a seconds-long end-to-end check of every stage (CI)",
         demo_limit=6,
-        bc=BCConfig(epochs=2, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1),
+        bc=BCConfig(epochs=2, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1, chunk_steps=80),
         dagger_rounds=1, dagger_bc=BCConfig(epochs=1, lr=1e-3, batch_size=4, val_fraction=0.2, checkpoint_every=1),
         ablation=("mlp",), ablation_epochs=1,
         ppo=PPOConfig(n_envs=2, n_steps=48, iterations=1, n_epochs=1, align_episodes=False, snapshot_every=0),
@@ -148,12 +153,14 @@ PRESETS: dict[str, Preset] = {
         # the teacher: the paper's lattice expert plus keep_pace (no cut-back while a car is alongside)
         # and side_bias (a learnable pass side); one noise-injected (DART) repeat of every demonstration
         expert_kwargs=QUICK_TEACHER, demo_noise=ActionNoise(), demo_noise_repeats=1,
-        bc=BCConfig(epochs=12, lr=1e-3, lr_final=1e-4, batch_size=8, checkpoint_every=1),
+        # BC on 80-step windows with a 40-step burn-in, 32 a batch (the samples of 8 whole episodes):
+        # 1.9x the samples/s, so 20 epochs take the time 12 whole-episode epochs took (docs/results.md)
+        bc=QUICK_BC,
         # one DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
-        dagger_rounds=1, dagger_bc=BCConfig(epochs=4, lr=3e-4, lr_final=1e-4, batch_size=8, checkpoint_every=1),
+        dagger_rounds=1, dagger_bc=dataclasses.replace(QUICK_BC, epochs=8, lr=3e-4),
         # the transformer costs ~10x the GRU per epoch on a CPU, and no/linear normalisation change
         # little: paper preset only; the LSTM is what the LSTM PPO run starts from
-        ablation=("mlp", "lstm"), ablation_epochs=4,
+        ablation=("mlp", "lstm"), ablation_epochs=8,
         # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns;
         # exploration std 0.015 rad / 0.2 m/s: at the paper's 0.05 / 0.5 the noisy rollouts crash
         # 20 points more often than the policy itself, and PPO learns to slow down (docs/results.md)
