@@ -1,6 +1,7 @@
 """PPO fine-tuning throughput: rollout and update samples per second, measured apart (issue 10).
 
     python benchmarks/training_throughput.py [--envs 64] [--steps 320] [--epochs 4] [--batch 2560]
+                                             [--sequence-steps 80]
                                              [--threads 2] [--iterations 2]
 
 One iteration = a rollout of ``envs × steps`` samples (the End2Race GRU policy driving the
@@ -24,6 +25,8 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=320, help="steps per world per rollout")
     p.add_argument("--epochs", type=int, default=4, help="PPO epochs per update")
     p.add_argument("--batch", type=int, default=2560, help="minibatch size in samples")
+    p.add_argument("--sequence-steps", type=int, default=None,
+                   help="cut the update's sequences every this many steps (PPOConfig.sequence_steps)")
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--iterations", type=int, default=2, help="timed iterations after one warm-up")
     args = p.parse_args()
@@ -46,7 +49,7 @@ def main() -> None:
     env = H2HVecEnv(args.track, args.envs, scenarios, seed=0)
     model = recurrent_ppo_from_network(End2RaceNet(NetworkConfig()), env, learning_rate=1e-5, n_steps=args.steps,
                                        batch_size=args.batch, n_epochs=args.epochs, seed=0, device="cpu", verbose=0)
-    use_episode_spanning_buffer(model)
+    use_episode_spanning_buffer(model, args.sequence_steps)
     from stable_baselines3.common.logger import configure
 
     model.set_logger(configure(None, []))

@@ -200,6 +200,8 @@ def test_bad_config_values_are_named():
         PPOConfig(n_steps=0)
     with pytest.raises(TrainingError, match="critic"):
         PPOConfig(critic="none")
+    with pytest.raises(TrainingError, match="sequence_steps"):
+        PPOConfig(sequence_steps=0)
 
 
 def test_episode_spanning_buffer_matches_sb3_contrib_buffer(gru_ckpt):
@@ -224,6 +226,14 @@ def test_episode_spanning_buffer_matches_sb3_contrib_buffer(gru_ckpt):
     cb.init_callback(model)
     model.collect_rollouts(model.env, cb, model.rollout_buffer, n_rollout_steps=40)
     buf = model.rollout_buffer
+
+    def copy_of(buffer, cls=EpisodeSpanningRolloutBuffer):
+        new = cls.__new__(cls)
+        new.__dict__.update({k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in buffer.__dict__.items()})
+        return new
+
+    whole, cut = copy_of(buf), copy_of(buf)  # the rollout as it was, for the sequence_steps check below
+    cut.sequence_steps = 7
     starts = buf.episode_starts.copy()
     starts[0] = 0.0
     starts[13, 1] = 1.0  # force an episode start inside a sequence
@@ -239,14 +249,19 @@ def test_episode_spanning_buffer_matches_sb3_contrib_buffer(gru_ckpt):
         m = batch.mask > 0
         return log_prob[m].sum().item(), values.flatten()[m].sum().item(), int(m.sum()), len(batch.mask)
 
-    spanning = EpisodeSpanningRolloutBuffer.__new__(EpisodeSpanningRolloutBuffer)
-    spanning.__dict__.update({k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in buf.__dict__.items()})
+    spanning = copy_of(buf)
     stock = totals(buf)
     ours = totals(spanning)
     assert ours[2] == stock[2] == 120
     assert ours[0] == pytest.approx(stock[0], rel=1e-5, abs=1e-4)
     assert ours[1] == pytest.approx(stock[1], rel=1e-5, abs=1e-4)
     assert ours[3] < stock[3]  # and less padding
+    # sequences cut every 7 steps start from the states the rollout stored there: the same numbers
+    in_one, in_pieces = totals(whole), totals(cut)
+    assert in_pieces[2] == in_one[2] == 120
+    assert in_pieces[0] == pytest.approx(in_one[0], rel=1e-5, abs=1e-4)
+    assert in_pieces[1] == pytest.approx(in_one[1], rel=1e-5, abs=1e-4)
+    assert len(cut.seq_start_indices) >= 120 // 7 > len(whole.seq_start_indices)
     use_episode_spanning_buffer(model)
     assert isinstance(model.rollout_buffer, EpisodeSpanningRolloutBuffer)
     assert isinstance(model.rollout_buffer, RecurrentRolloutBuffer)

@@ -98,6 +98,10 @@ class PPOConfig:
             ``n_envs`` smaller than the set, each iteration's block is then a sample of the
             whole track, not one stretch of it (the set is ordered by start position).
         critic: ``"shared"`` (value head on the detached actor GRU) or ``"separate"``.
+        sequence_steps: if set, the update cuts each world's rollout into sequences of this
+            many steps, each from the recurrent state stored at its start (truncated
+            backpropagation through time, `f1tenth_h2h.training.rollout_buffer`): about twice
+            the update's samples/s on a CPU. ``None``: whole rollouts (SB3's and the paper's).
         align_episodes: restart every world at each iteration (needs ``n_steps`` to cover
             the scenario duration).
         variant: if set, the BC checkpoint must be this End2Race variant (e.g. ``"gru"``).
@@ -131,6 +135,7 @@ class PPOConfig:
     critic_lr_scale: float = 1.0
     shuffle_scenarios: bool = False
     critic: str = "shared"
+    sequence_steps: int | None = None
     align_episodes: bool = True
     variant: str | None = None
     reward_progress: float = _REWARD.progress
@@ -145,7 +150,7 @@ class PPOConfig:
         object.__setattr__(self, "action_std", tuple(float(s) for s in self.action_std))
         for name in ("n_steps", "iterations", "n_epochs"):
             _check_int(name, getattr(self, name), 1)
-        for name in ("n_envs", "batch_size", "torch_threads"):
+        for name in ("n_envs", "batch_size", "torch_threads", "sequence_steps"):
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 1)
         _check_int("snapshot_every", self.snapshot_every, 0)
@@ -395,7 +400,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
     done = _restore(model, env, resume, n_envs * config.n_steps, model_path) if resume is not None else 0
-    _finish_setup(model, folder.path)
+    _finish_setup(model, folder.path, config.sequence_steps)
     rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
     start_done = done
     done = _iterate(model, env, folder, config, bc_info, rows, done, progress)
@@ -439,11 +444,12 @@ def _make_model(net, env, config: PPOConfig, device: str, steps_per_iter: int):
     return model
 
 
-def _finish_setup(model, out: Path) -> None:
+def _finish_setup(model, out: Path, sequence_steps: int | None = None) -> None:
     """The rollout buffer and logger every run uses, restored or fresh."""
     from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
 
-    use_episode_spanning_buffer(model)  # sequences run across episode starts: no 4x padding after crashes
+    # sequences run across episode starts: no 4x padding after crashes
+    use_episode_spanning_buffer(model, sequence_steps)
     model.set_logger(_logger(out))
 
 

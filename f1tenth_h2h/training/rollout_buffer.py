@@ -8,6 +8,13 @@ Here sequences are cut only where the world (or the minibatch) changes; the poli
 ``_process_sequence`` resets the recurrent state at the episode starts inside them, as
 during the rollout, so the gradients are the same and nothing is padded but the
 minibatch edges.
+
+With ``sequence_steps`` the sequences are also cut every that many steps of a world's
+rollout. Each piece starts from the recurrent state the rollout stored there (the
+buffer keeps it for every step), so the first epoch's log-probs and values are exactly
+the whole sequences'; only the gradients stop at the cuts (truncated backpropagation
+through time). More, shorter sequences side by side run the GRU's update about twice as
+fast on a CPU (`benchmarks/training_throughput.py --sequence-steps 80`).
 """
 from __future__ import annotations
 
@@ -17,11 +24,17 @@ from sb3_contrib.common.recurrent.type_aliases import RecurrentRolloutBufferSamp
 
 
 class EpisodeSpanningRolloutBuffer(RecurrentRolloutBuffer):
-    """`RecurrentRolloutBuffer` with sequences split at world changes only (see module docstring)."""
+    """`RecurrentRolloutBuffer` with sequences split at world changes only, or also every
+    ``sequence_steps`` steps (see module docstring)."""
+
+    sequence_steps: int | None = None
 
     def _get_samples(self, batch_inds: np.ndarray, env_change: np.ndarray, env=None) -> RecurrentRolloutBufferSamples:
+        cuts = np.zeros_like(self.episode_starts[batch_inds])
+        if self.sequence_steps:  # the flattened buffer is world-major: index % buffer_size is the step
+            cuts[(batch_inds % self.buffer_size) % self.sequence_steps == 0] = 1.0
         self.seq_start_indices, self.pad, self.pad_and_flatten = create_sequencers(
-            np.zeros_like(self.episode_starts[batch_inds]), env_change[batch_inds], self.device
+            cuts, env_change[batch_inds], self.device
         )
         n_seq = len(self.seq_start_indices)
         max_length = self.pad(self.actions[batch_inds]).shape[1]
@@ -46,12 +59,13 @@ class EpisodeSpanningRolloutBuffer(RecurrentRolloutBuffer):
         )
 
 
-def use_episode_spanning_buffer(model) -> None:
-    """Give a `RecurrentPPO` model an `EpisodeSpanningRolloutBuffer` (after construction or ``load``)."""
+def use_episode_spanning_buffer(model, sequence_steps: int | None = None) -> None:
+    """Give a `RecurrentPPO` model an `EpisodeSpanningRolloutBuffer` (after construction or ``load``)
+    whose update sequences are also cut every ``sequence_steps`` steps, if given."""
     old = model.rollout_buffer
-    if isinstance(old, EpisodeSpanningRolloutBuffer):
-        return
-    model.rollout_buffer = EpisodeSpanningRolloutBuffer(
-        model.n_steps, model.observation_space, model.action_space, old.hidden_state_shape, model.device,
-        gamma=model.gamma, gae_lambda=model.gae_lambda, n_envs=model.n_envs,
-    )
+    if not isinstance(old, EpisodeSpanningRolloutBuffer):
+        model.rollout_buffer = EpisodeSpanningRolloutBuffer(
+            model.n_steps, model.observation_space, model.action_space, old.hidden_state_shape, model.device,
+            gamma=model.gamma, gae_lambda=model.gae_lambda, n_envs=model.n_envs,
+        )
+    model.rollout_buffer.sequence_steps = sequence_steps
