@@ -473,13 +473,13 @@ def run_pipeline(preset: Preset | str, out_dir: str | Path, *, stages: Sequence[
         raise TrainingError(f"unknown stage(s) {unknown}; stages are {', '.join(STAGES)}")
     from f1tenth_h2h.track.lookup import require_tracks
 
-    require_tracks(required_tracks(preset, stages))  # fail here, in one paragraph, not inside a stage
     paths = RunPaths(Path(out_dir))
-    paths.root.mkdir(parents=True, exist_ok=True)
     record = json.loads(paths.record.read_text()) if paths.record.is_file() else {}
-    if record.get("preset", {}).get("name", preset.name) != preset.name:
+    if record.get("preset", {}).get("name", preset.name) != preset.name:  # before any download
         raise TrainingError(f"{paths.root} holds a run of preset {record['preset']['name']!r}, not {preset.name!r}; "
                             "use another --out folder")
+    require_tracks(required_tracks(preset, stages))  # fail here, in one paragraph, not inside a stage
+    paths.root.mkdir(parents=True, exist_ok=True)
     record.update(preset=preset.to_dict(), package=f1tenth_h2h.__version__, python=platform.python_version())
     record.setdefault("stages", {})
     started = time.time()
