@@ -141,8 +141,8 @@ class BCConfig:
                                 f"got {self.collided_tail!r}")
         if self.chunk_steps is not None:
             positive_int("chunk_steps")
-        if isinstance(self.burn_in, bool) or not isinstance(self.burn_in, int) or not (
-                0 <= self.burn_in <= (self.chunk_steps or self.burn_in)):
+        longest = self.chunk_steps if self.chunk_steps is not None else self.burn_in
+        if isinstance(self.burn_in, bool) or not isinstance(self.burn_in, int) or not 0 <= self.burn_in <= longest:
             raise TrainingError(f"BCConfig.burn_in must be an integer in [0, chunk_steps], got {self.burn_in!r}")
         for name in ("near_weight", "near_distance"):
             v = getattr(self, name)
@@ -260,31 +260,16 @@ def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, ba
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
                device: torch.device, speed_weight: float, optimizer: torch.optim.Optimizer | None = None,
                grad_clip: float | None = None) -> dict[str, float]:
-    """One pass over the episodes ``order``; trains when ``optimizer`` is given.
+    """One pass over the whole episodes ``order``; trains when ``optimizer`` is given.
 
     Returns step-weighted mean losses over the pass (for training: as the weights moved).
     """
-    steer_sum = speed_sum = 0.0
-    steps = 0
-    for idx in _batches(len(order), batch_size, order):
-        x, y, m = _to_device(arrays, idx, device)
-        with torch.set_grad_enabled(optimizer is not None):
-            pred, _ = net(x)
-            loss, steer, speed = masked_bc_loss(pred, y, m, speed_weight)
-        if optimizer is not None:
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if grad_clip is not None:
-                torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
-            optimizer.step()
-        n = int(m.sum())
-        steer_sum += float(steer.detach()) * n
-        speed_sum += float(speed.detach()) * n
-        steps += n
-    if steps == 0:
-        return {"loss": math.nan, "steer_mse": math.nan, "speed_mse": math.nan}
-    steer_mse, speed_mse = steer_sum / steps, speed_sum / steps
-    return {"loss": speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
+    def batches():
+        for idx in _batches(len(order), batch_size, order):
+            x, y, m = _to_device(arrays, idx, device)
+            yield (lambda: net(x)[0]), y, m
+
+    return _run_batches(net, batches(), speed_weight, optimizer, grad_clip)
 
 
 def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: np.ndarray, config: BCConfig,
@@ -292,24 +277,39 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
     """One training pass over the windows of the episodes ``rows`` (`f1tenth_h2h.training.windows`)."""
     lengths = (arrays[2] > 0).sum(dim=1).numpy()
     win_rows, starts = episode_windows(lengths, rows, config.chunk_steps, _epoch_seed(config.seed, epoch))
-    steer_sum = speed_sum = 0.0
-    steps = 0
-    for lo in range(0, len(win_rows), config.batch_size):
-        burn, x, y, m, at_start = gather_windows(arrays, win_rows[lo:lo + config.batch_size],
-                                                 starts[lo:lo + config.batch_size], config.chunk_steps,
-                                                 config.burn_in, device)
-        loss, steer, speed = masked_bc_loss(window_forward(net, burn, x, at_start), y, m, config.speed_weight)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if config.grad_clip is not None:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-        optimizer.step()
+
+    def batches():
+        for lo in range(0, len(win_rows), config.batch_size):
+            burn, x, y, m, at_start = gather_windows(arrays, win_rows[lo:lo + config.batch_size],
+                                                     starts[lo:lo + config.batch_size], config.chunk_steps,
+                                                     config.burn_in, device)
+            yield (lambda: window_forward(net, burn, x, at_start)), y, m
+
+    return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip)
+
+
+def _run_batches(net: End2RaceNet, batches, speed_weight: float, optimizer: torch.optim.Optimizer | None,
+                 grad_clip: float | None) -> dict[str, float]:
+    """The loss (and, with ``optimizer``, a step) of each ``(predict, targets, mask)`` batch; the pass's
+    step-weighted mean losses."""
+    steer_sum = speed_sum = steps = 0.0
+    for predict, y, m in batches:
+        with torch.set_grad_enabled(optimizer is not None):
+            loss, steer, speed = masked_bc_loss(predict(), y, m, speed_weight)
+        if optimizer is not None:
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+            optimizer.step()
         n = float(m.sum())
         steer_sum += float(steer.detach()) * n
         speed_sum += float(speed.detach()) * n
         steps += n
-    steer_mse, speed_mse = steer_sum / max(steps, 1), speed_sum / max(steps, 1)
-    return {"loss": config.speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
+    if steps == 0:
+        return {"loss": math.nan, "steer_mse": math.nan, "speed_mse": math.nan}
+    steer_mse, speed_mse = steer_sum / steps, speed_sum / steps
+    return {"loss": speed_weight * speed_mse + steer_mse, "steer_mse": steer_mse, "speed_mse": speed_mse}
 
 
 # ------------------------------------------------------------------ training
