@@ -145,6 +145,23 @@ def test_resume_with_another_config_is_refused(dataset_dir, tmp_path):
     train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=2, checkpoint_every=3), progress=False)  # allowed changes
 
 
+def test_a_run_of_an_older_version_resumes(dataset_dir, tmp_path):
+    """A run folder written before a BCConfig field existed resumes: the field then meant its default."""
+    train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=1), progress=False)
+    for path in (tmp_path / "r" / "config.json", tmp_path / "r" / "last.pt"):
+        if path.suffix == ".json":
+            doc = json.loads(path.read_text())
+            del doc["bc_config"]["burn_in"], doc["bc_config"]["chunk_steps"]
+            path.write_text(json.dumps(doc))
+        else:
+            state = torch.load(path, weights_only=True)
+            run = json.loads(state["run"])
+            del run["bc_config"]["burn_in"], run["bc_config"]["chunk_steps"]
+            state["run"] = json.dumps(run)
+            torch.save(state, path)
+    assert train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=2), progress=False).epochs_run == 1
+
+
 @pytest.mark.parametrize("variant, net", [
     ("mlp", {"hidden": 16, "head_hidden": 16}),
     ("lstm", {"hidden": 16, "head_hidden": 16}),

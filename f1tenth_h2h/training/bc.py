@@ -343,7 +343,9 @@ def _run_doc(config: BCConfig, dataset: dict[str, Any]) -> dict[str, Any]:
 
 def _same_bc_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """What makes a stored BC run another one: its config, network or dataset (`RunFolder.differences`)."""
-    diff = config_differences(old.get("bc_config", {}), new["bc_config"], RESUMABLE_CHANGES)
+    # a field an older version did not write meant its default then
+    stored = {**BCConfig().to_dict(), **old.get("bc_config", {})}
+    diff = config_differences(stored, new["bc_config"], RESUMABLE_CHANGES)
     if old.get("network") != new["network"]:
         diff.append("network config")
     old_ds, new_ds = old.get("dataset", {}), new["dataset"]
