@@ -66,6 +66,23 @@ def test_learned_torchscript(tmp_path):
     check_agent(rnn, n_steps=5)
 
 
+@pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+def test_learned_speed_scale_honours_alpha_opp(tmp_path):
+    """A learned opponent drives at the scenario's α_opp of its own pace, as every grid opponent does."""
+    torch = pytest.importorskip("torch")
+    linear, _ = _scripted_modules(torch)
+    linear.save(str(tmp_path / "linear.pt"))
+    obs = agent_obs(1440, (0, 0.3, 0.1), 3.0)
+    full = make_agent("learned", path=tmp_path / "linear.pt")
+    slow = make_agent("learned", path=tmp_path / "linear.pt", speed_scale=0.6)  # what the env passes
+    np.testing.assert_allclose(slow.act(obs), full.act(obs) * [1.0, 0.6], rtol=1e-6)
+    batch = stack_obs([obs, obs])
+    np.testing.assert_allclose(slow.act_batch(batch), full.act_batch(batch) * [1.0, 0.6], rtol=1e-6)
+    for bad in (0.0, 2.0, True, "fast"):
+        with pytest.raises(AgentError, match="speed_scale must be in"):
+            LearnedAgent(tmp_path / "linear.pt", speed_scale=bad)
+
+
 class _FlatEnv:
     """A dummy env with the flat observation and physical action boxes."""
 

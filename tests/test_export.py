@@ -67,11 +67,12 @@ def test_ckpt_drives_as_ego_and_as_opponent(tmp_path):
                             ({k: v.copy() for k, v in obs.items()}, actions.copy(), active.copy())))
     assert len(records) == 2 and all(r["outcome"] != "opponent_fault" for r in records)
     assert all(r["progress"] > 0 for r in records)
-    # replay both cars' observations through fresh runners: the run kept each world's state
-    for car in (0, 1):
+    # replay both cars' observations through fresh runners: the run kept each world's state, and
+    # the opponent drove at the scenarios' α_opp (0.5) of the policy's speed
+    for car, speed_scale in ((0, 1.0), (1, 0.5)):
         runner = load_runner(ckpt)
         for obs, actions, active in seen:
-            want = runner.act({k: v[:, car] for k, v in obs.items()})
+            want = runner.act({k: v[:, car] for k, v in obs.items()}) * [1.0, speed_scale]
             np.testing.assert_allclose(actions[active, car], want[active], rtol=1e-6, atol=1e-7)
     steer = np.array([a[:, 0, 0] for _, a, _ in seen])
     assert np.ptp(steer) > 0  # the policy reacts to its input, so the replay check is not vacuous

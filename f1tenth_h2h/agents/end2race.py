@@ -31,24 +31,12 @@ def End2RaceAgent(*, device: str = "cpu", speed_scale: float = 1.0, **_: Any) ->
             at the scenario's ``α_opp`` of its own pace, as every grid opponent does
             (1 = as trained). The env passes the scenario's value.
     """
-    import numpy as np
-
     from f1tenth_h2h.agents.learned import LearnedAgent
 
     if not WEIGHTS.is_file():
         raise AgentError(f"the shipped End2Race weights are missing ({WEIGHTS}); reinstall f1tenth_h2h, or "
                          "train your own with `python recipes/end2race.py` and use "
                          "make_agent('learned', path='runs/end2race_quick/ppo/gru/policy.ckpt')")
-    if isinstance(speed_scale, bool) or not (isinstance(speed_scale, (int, float)) and 0.0 < speed_scale <= 1.5):
-        raise AgentError(f"end2race speed_scale must be in (0, 1.5], got {speed_scale!r}")
-
-    class _End2Race(LearnedAgent):
-        def act_batch(self, obs: dict) -> np.ndarray:
-            out = np.array(super().act_batch(obs), dtype=np.float64)
-            out[:, 1] *= speed_scale
-            return out  # LearnedAgent.act goes through act_batch, so one car is scaled too
-
-    agent = _End2Race(WEIGHTS, device=device)
+    agent = LearnedAgent(WEIGHTS, device=device, speed_scale=speed_scale)
     agent.name = "end2race"
-    agent.speed_scale = float(speed_scale)
     return agent

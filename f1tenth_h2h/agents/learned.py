@@ -260,6 +260,9 @@ class LearnedAgent:
             ``policy_kwargs``); a zip that cannot be read so raises `AgentError` saying why.
             ``True``: SB3's own loader, which runs Python code stored in the file; only
             for files you trust.
+        speed_scale: multiplies the policy's speed command, so as a grid opponent it drives
+            at the scenario's ``α_opp`` of its own pace, as every grid opponent does (the
+            env passes the scenario's value; 1 = as trained).
 
     Every other format is read without unpickling: ``.ckpt`` with
     ``torch.load(weights_only=True)``, TorchScript with ``torch.jit.load``, ONNX with onnxruntime.
@@ -268,10 +271,14 @@ class LearnedAgent:
     batched = True
 
     def __init__(self, path: str | Path, *, device: str = "cpu", deterministic: bool = True,
-                 algo: Any = None, n_beams: int | None = None, trust: bool = False) -> None:
+                 algo: Any = None, n_beams: int | None = None, trust: bool = False,
+                 speed_scale: float = 1.0) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise AgentError(f"LearnedAgent: policy file {self.path} does not exist")
+        if isinstance(speed_scale, bool) or not (isinstance(speed_scale, (int, float)) and 0.0 < speed_scale <= 1.5):
+            raise AgentError(f"LearnedAgent: speed_scale must be in (0, 1.5], got {speed_scale!r}")
+        self.speed_scale = float(speed_scale)
         suffix = self.path.suffix.lower()
         self.name = f"LearnedAgent({self.path.name})"
         if not isinstance(trust, bool):
@@ -296,7 +303,12 @@ class LearnedAgent:
 
     def act_batch(self, obs: dict) -> np.ndarray:
         """``(K, 2)`` actions for a batched observation; state is kept per world between calls."""
-        return self.runner.act(obs)
+        actions = self.runner.act(obs)
+        if self.speed_scale == 1.0:
+            return actions
+        actions = np.array(actions, dtype=np.float64)
+        actions[:, 1] *= self.speed_scale
+        return actions  # act goes through act_batch, so one car is scaled too
 
     def act(self, obs: dict) -> np.ndarray:
         """``(steer, speed)`` for one car."""
