@@ -282,6 +282,35 @@ def test_value_warmup_keeps_the_bc_actor_and_a_fixed_std_stays_fixed(gru_ckpt, s
     assert any(not torch.equal(v, moved.state_dict()[k]) for k, v in bc.state_dict().items())
 
 
+def test_critic_gets_its_own_learning_rate(gru_ckpt, scenario_file):
+    from stable_baselines3.common.logger import configure
+
+    from f1tenth_h2h.track.lookup import load_track
+    from f1tenth_h2h.training import ppo
+    from f1tenth_h2h.training.critic_optim import split_parameters
+
+    config = _config(scenario_file, lr=2e-5, critic_lr_scale=30.0)
+    track = load_track(TRACK)
+    net, _ = ppo._load_bc(gru_ckpt, None)
+    env = ppo._make_env(config, track, N_ENVS, ppo._scenarios(config, track))
+    model = ppo._make_model(net, env, config, "cpu", N_ENVS * N_STEPS)
+    policy = model.policy
+    actor, critic = split_parameters(policy)
+    want_actor = {id(p) for m in policy.actor_modules() for p in m.parameters()} | {id(policy.log_std)}
+    assert {id(p) for p in actor} == want_actor and critic  # the value head (and anything else) is the critic's
+    assert len(actor) + len(critic) == len(list(policy.parameters()))
+    groups = {g["name"]: g for g in policy.optimizer.param_groups}
+    assert [id(p) for p in groups["actor"]["params"]] == [id(p) for p in actor]
+    assert [id(p) for p in groups["critic"]["params"]] == [id(p) for p in critic]
+    assert (groups["actor"]["lr"], groups["critic"]["lr"]) == pytest.approx((2e-5, 6e-4))
+    model.lr_schedule = lambda progress: 1e-5 * progress  # SB3 sets the rate every update: both groups follow
+    model.set_logger(configure(None, []))
+    model._current_progress_remaining = 0.5
+    model._update_learning_rate(policy.optimizer)
+    assert (groups["actor"]["lr"], groups["critic"]["lr"]) == pytest.approx((5e-6, 1.5e-4))
+    env.close()
+
+
 _TIMING = ("rollout_seconds", "train_seconds", "seconds")
 
 
@@ -325,6 +354,18 @@ def test_resume_equals_an_uninterrupted_run(gru_ckpt, scenario_file, tmp_path, m
         assert all(torch.equal(got[k], want_policy[k]) for k in want_policy)
         actor = load_policy(tmp_path / run / "policy.ckpt")[0].state_dict()
         assert all(torch.equal(actor[k], want_actor[k]) for k in want_actor)
+
+
+def test_snapshots_do_not_change_the_run(gru_ckpt, scenario_file, tmp_path):
+    """A snapshot builds a fresh network; its initialisation must not draw from the run's RNG."""
+    plain = finetune_ppo(gru_ckpt, tmp_path / "plain", _config(scenario_file, iterations=3, lr=1e-3), progress=False)
+    snaps = finetune_ppo(gru_ckpt, tmp_path / "snaps", _config(scenario_file, iterations=3, lr=1e-3, snapshot_every=1),
+                         progress=False)
+    assert len(list((tmp_path / "snaps" / "snapshots").glob("iter_*.ckpt"))) == 3
+    assert _untimed(read_curve_rows(snaps.curve_path)) == _untimed(read_curve_rows(plain.curve_path))
+    want = load_policy(plain.policy_path)[0].state_dict()
+    got = load_policy(snaps.policy_path)[0].state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)
 
 
 def test_resume_files_are_never_unpickled(gru_ckpt, scenario_file, tmp_path):

@@ -221,7 +221,8 @@ def network_from_policy(policy: End2RacePolicy) -> End2RaceNet:
     """The actor as a stand-alone `End2RaceNet` (CPU, eval mode): the Gaussian's mean."""
     if not isinstance(policy, End2RacePolicy):
         raise PolicyError(f"expected an End2RacePolicy, got {type(policy).__name__}")
-    net = End2RaceNet(policy.network_config)
+    with th.random.fork_rng(devices=[]):  # the fresh net's init must not move the caller's RNG:
+        net = End2RaceNet(policy.network_config)  # a PPO snapshot would change the rest of the run
     with th.no_grad():
         for mine, theirs in _pairs(policy, net):
             theirs.load_state_dict({k: v.detach().cpu() for k, v in mine.state_dict().items()})

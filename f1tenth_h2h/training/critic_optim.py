@@ -13,10 +13,12 @@ import types
 from typing import Any
 
 
-def critic_parameters(policy: Any) -> list:
-    """The policy's parameters that are not the actor's (`actor_modules` and ``log_std``)."""
-    actor = {id(p) for m in policy.actor_modules() for p in m.parameters()} | {id(policy.log_std)}
-    return [p for p in policy.parameters() if id(p) not in actor]
+def split_parameters(policy: Any) -> tuple[list, list]:
+    """``(actor, critic)``: the actor's parameters (`actor_modules` and ``log_std``) and the
+    rest, each in ``policy.parameters()`` order."""
+    actor_ids = {id(p) for m in policy.actor_modules() for p in m.parameters()} | {id(policy.log_std)}
+    params = list(policy.parameters())
+    return [p for p in params if id(p) in actor_ids], [p for p in params if id(p) not in actor_ids]
 
 
 def use_critic_learning_rate(model: Any, critic_lr_scale: float) -> None:
@@ -27,9 +29,7 @@ def use_critic_learning_rate(model: Any, critic_lr_scale: float) -> None:
     ``model._update_learning_rate`` set both groups. A scale of 1 is SB3's behaviour.
     """
     policy = model.policy
-    critic = critic_parameters(policy)
-    critic_ids = {id(p) for p in critic}
-    actor = [p for p in policy.parameters() if id(p) not in critic_ids]
+    actor, critic = split_parameters(policy)
     lr = model.lr_schedule(1.0)
     kwargs = dict(policy.optimizer_kwargs or {})
     policy.optimizer = policy.optimizer_class(
