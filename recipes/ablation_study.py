@@ -21,6 +21,9 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     python recipes/ablation_study.py ppo runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --preset quick
     python recipes/ablation_study.py ppo runs/abl/ppo_std runs/abl/bc_T_dag1/policy.ckpt --preset quick \
         --ppo '{"action_std": [0.05, 0.5]}'
+    # 4b. pick a PPO run's policy on held-out scenarios: its start and its snapshots
+    #     (--ppo '{"snapshot_every": 4}'), each on 256 random Austin starts that are not the grid's
+    python recipes/ablation_study.py select runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/select.json
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 
@@ -75,6 +78,39 @@ def ppo(args: argparse.Namespace) -> None:
 
     config = dataclasses.replace(PRESETS[args.preset].ppo, variant="gru", **json.loads(args.ppo))
     print(finetune_ppo(args.policy, args.out, config))
+
+
+def select(args: argparse.Namespace) -> None:
+    """Score the start policy, every snapshot and the final policy of a PPO run on sampled validation
+    scenarios (random starts on the training track, never the grid's), and name the best by
+    safety + overtakes: a choice that looks at neither the grid nor the laps the rows report."""
+    from f1tenth_h2h.atomic import write_json
+    from f1tenth_h2h.evaluation.head_to_head import evaluate
+    from f1tenth_h2h.policies.checkpoint import load_policy
+    from f1tenth_h2h.scenarios.sampler import ScenarioSampler
+    from f1tenth_h2h.scenarios.standard_sets import track_length
+
+    run = Path(args.run)
+    candidates = {"start": Path(args.start)}
+    candidates.update({p.stem: p for p in sorted((run / "snapshots").glob("iter_*.ckpt"))})
+    final = run / "policy.ckpt"
+    if final.is_file() and f"iter_{load_policy(final)[1].get('iterations', -1):04d}" not in candidates:
+        candidates["final"] = final  # the last snapshot is the final policy when the count divides
+    if not candidates["start"].is_file() or len(candidates) == 1:
+        raise SystemExit(f"select: need the start policy {candidates['start']} and {run}/snapshots or {final}")
+    scenarios = ScenarioSampler([args.track], seed=args.seed, track_lengths=track_length,
+                                id_prefix="validation").sample(args.scenarios)
+    scores = {}
+    for name, path in candidates.items():
+        summary = evaluate("learned", scenarios, workers=args.workers, progress=False,
+                           ego_kwargs={"path": str(path)}).summary
+        scores[name] = {"path": str(path), "safety_pct": summary["safety_pct"],
+                        "overtake_pct": summary["overtake_pct"], "mean_speed": summary["mean_speed"]}
+        print(f"{name}: safety {summary['safety_pct']:.1f} %, overtakes {summary['overtake_pct']:.1f} %")
+    best = max(scores, key=lambda k: scores[k]["safety_pct"] + scores[k]["overtake_pct"])
+    print(f"best on {args.scenarios} validation scenarios (seed {args.seed}): {best} ({scores[best]['path']})")
+    write_json(args.out, {"run": str(run), "track": args.track, "scenarios": args.scenarios, "seed": args.seed,
+                          "scores": scores, "best": best})
 
 
 def evaluate_row(args: argparse.Namespace) -> None:
@@ -135,6 +171,14 @@ def main() -> None:
     o.add_argument("policy")
     o.add_argument("--preset", default="quick")
     o.add_argument("--ppo", default="{}", help="PPOConfig field overrides, JSON")
+    v = sub.add_parser("select", help="score a PPO run's start, snapshots and final policy on validation scenarios")
+    v.add_argument("run", help="the PPO run folder")
+    v.add_argument("start", help="the .ckpt the run started from")
+    v.add_argument("--out", required=True, help="scores JSON")
+    v.add_argument("--track", default="Austin")
+    v.add_argument("--scenarios", type=int, default=256, help="random scenarios (the grid's lines and α, any start)")
+    v.add_argument("--seed", type=int, default=1, help="the sampler's seed")
+    v.add_argument("--workers", type=int, default=2)
     e = sub.add_parser("eval", help="a table row: the full Austin grid and one lap per track")
     e.add_argument("agent", help="a .ckpt or an agent name")
     e.add_argument("--kwargs", default="{}", help="agent options, JSON")
@@ -142,7 +186,8 @@ def main() -> None:
     e.add_argument("--laps", nargs="*", default=list(PAPER_TRACKS))
     e.add_argument("--workers", type=int, default=2)
     args = p.parse_args()
-    {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "eval": evaluate_row}[args.command](args)
+    {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "select": select,
+     "eval": evaluate_row}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -74,3 +74,32 @@ def test_a_run_folder_of_another_preset_is_refused(tmp_path):
     (tmp_path / "pipeline.json").write_text(json.dumps({"preset": {"name": "paper"}, "stages": {}}))
     with pytest.raises(TrainingError, match="preset 'paper', not 'smoke'"):
         run_pipeline("smoke", tmp_path, stages=["demos"])
+
+
+def test_ablation_select_scores_the_start_and_each_snapshot(tmp_path):
+    """`ablation_study.py select` picks among a PPO run's start and snapshots on sampled scenarios."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_h2h.policies.checkpoint import save_policy
+    from f1tenth_h2h.policies.network import End2RaceNet, variant_config
+
+    torch.manual_seed(0)
+    start = save_policy(tmp_path / "start.ckpt", End2RaceNet(variant_config("gru")), info={"stage": "bc"})
+    run = tmp_path / "ppo"
+    (run / "snapshots").mkdir(parents=True)
+    for it in (2, 4):
+        torch.manual_seed(it)
+        save_policy(run / "snapshots" / f"iter_{it:04d}.ckpt", End2RaceNet(variant_config("gru")),
+                    info={"stage": "ppo", "iterations": it})
+    save_policy(run / "policy.ckpt", End2RaceNet(variant_config("gru")), info={"stage": "ppo", "iterations": 4})
+    out = tmp_path / "select.json"
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "select", str(run), str(start),
+           "--out", str(out), "--track", "procedural:3", "--scenarios", "3", "--workers", "1"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    assert list(doc["scores"]) == ["start", "iter_0002", "iter_0004"]  # the final policy is iter_0004
+    assert doc["best"] in doc["scores"] and doc["scenarios"] == 3
+    assert all(0.0 <= s["safety_pct"] <= 100.0 for s in doc["scores"].values())
+    missing = subprocess.run(cmd[:3] + [str(tmp_path / "nowhere"), str(start), "--out", str(out)],
+                             capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert missing.returncode != 0 and "snapshots" in missing.stderr

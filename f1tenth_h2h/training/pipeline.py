@@ -164,8 +164,8 @@ PRESETS: dict[str, Preset] = {
         # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns;
         # exploration std 0.015 rad / 0.2 m/s: at the paper's 0.05 / 0.5 the noisy rollouts crash
         # 20 points more often than the policy itself, and PPO learns to slow down (docs/results.md);
-        # the update on 80-step sequences from the stored states: 2.2x the samples/s, and two seeds
-        # ended above their start (+2.3 / +1.9 points of safety) where whole sequences did not
+        # the update on 80-step sequences from the stored states: 2.2x the samples/s; on the policy
+        # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
