@@ -444,12 +444,11 @@ def _make_model(net, env, config: PPOConfig, device: str, steps_per_iter: int):
     return model
 
 
-def _finish_setup(model, out: Path, sequence_steps: int | None = None) -> None:
+def _finish_setup(model, out: Path, sequence_steps: int | None) -> None:
     """The rollout buffer and logger every run uses, restored or fresh."""
     from f1tenth_h2h.training.rollout_buffer import use_episode_spanning_buffer
 
-    # sequences run across episode starts: no 4x padding after crashes
-    use_episode_spanning_buffer(model, sequence_steps)
+    use_episode_spanning_buffer(model, sequence_steps)  # sequences run across episode starts: no 4x padding
     model.set_logger(_logger(out))
 
 
