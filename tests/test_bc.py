@@ -146,17 +146,23 @@ def test_resume_with_another_config_is_refused(dataset_dir, tmp_path):
 
 
 def test_a_run_of_an_older_version_resumes(dataset_dir, tmp_path):
-    """A run folder written before a BCConfig field existed resumes: the field then meant its default."""
+    """A run folder written before a BCConfig or NetworkConfig field existed resumes: the field then
+    meant its default."""
     train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=1), progress=False)
+
+    def older(run: dict) -> None:
+        del run["bc_config"]["burn_in"], run["bc_config"]["chunk_steps"]
+        del run["network"]["mixture"], run["network"]["mixture_drive"]
+
     for path in (tmp_path / "r" / "config.json", tmp_path / "r" / "last.pt"):
         if path.suffix == ".json":
             doc = json.loads(path.read_text())
-            del doc["bc_config"]["burn_in"], doc["bc_config"]["chunk_steps"]
+            older(doc)
             path.write_text(json.dumps(doc))
         else:
             state = torch.load(path, weights_only=True)
             run = json.loads(state["run"])
-            del run["bc_config"]["burn_in"], run["bc_config"]["chunk_steps"]
+            older(run)
             state["run"] = json.dumps(run)
             torch.save(state, path)
     assert train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=2), progress=False).epochs_run == 1

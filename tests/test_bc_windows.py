@@ -42,19 +42,19 @@ def test_windows_cover_every_real_step_once():
 
 
 def test_burn_in_rebuilds_the_state_and_episode_starts_begin_from_zeros():
-    """A window's actions with a burn-in as long as its prefix equal the whole episode's; at an
-    episode start the state is zeros whatever the burn-in holds."""
+    """A window's actions (the head on its features) with a burn-in as long as its prefix equal the
+    whole episode's; at an episode start the state is zeros whatever the burn-in holds."""
     torch.manual_seed(0)
     net = End2RaceNet(NetworkConfig(hidden=16)).eval()
     x, y, m = _episodes([40, 40], t_max=40)
     full, _ = net(x)
     rows, starts = np.array([0, 1, 1]), np.array([20, 0, 30])
     burn, xw, _, _, at_start = gather_windows((x, y, m), rows, starts, 10, 20, CPU)
-    pred = window_forward(net, burn, xw, at_start)
+    pred = net.head(window_forward(net, burn, xw, at_start))
     torch.testing.assert_close(pred[0], full[0, 20:30], atol=1e-6, rtol=0)  # 20-step burn-in = the whole prefix
     torch.testing.assert_close(pred[1], full[1, 0:10], atol=1e-6, rtol=0)  # episode start: zero state
     assert (pred[2] - full[1, 30:40]).abs().max() < 1e-2  # a 20-step burn-in of a 30-step prefix: close
-    no_burn = window_forward(net, burn[:, :0], xw, at_start)
+    no_burn = net.head(window_forward(net, burn[:, :0], xw, at_start))
     assert (no_burn[0] - full[0, 20:30]).abs().max() > (pred[0] - full[0, 20:30]).abs().max()
 
 

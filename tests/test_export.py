@@ -149,6 +149,16 @@ def test_exports_match_the_checkpoint_runner(tmp_path, real_obs, core):
         assert not np.allclose(want[-1], LearnedAgent(ckpt).act_batch(real_obs[-1]), atol=1e-6)
 
 
+def test_a_mixture_head_exports_its_chosen_mode(tmp_path, real_obs):
+    torch.manual_seed(4)
+    net = End2RaceNet(variant_config("gru", hidden=24, head_hidden=16, mixture=3)).eval()
+    ckpt = save_policy(tmp_path / "mixture.ckpt", net)
+    want = rollout(LearnedAgent(ckpt), real_obs)
+    for agent in (LearnedAgent(export.export_torchscript(ckpt, tmp_path / "m.pt")),
+                  LearnedAgent(export.export_onnx(ckpt, tmp_path / "m.onnx"))):
+        np.testing.assert_allclose(rollout(agent, real_obs), want, atol=1e-5, rtol=0, err_msg=agent.name)
+
+
 def test_export_leaves_the_net_alone_and_rejects_a_wrong_export(tmp_path, monkeypatch):
     net = tiny_net("gru")
     net.train()

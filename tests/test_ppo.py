@@ -37,9 +37,9 @@ def scenario_file(tmp_path_factory):
     return str(path)
 
 
-def _bc_checkpoint(path, variant="gru", seed=0):
+def _bc_checkpoint(path, variant="gru", seed=0, **network):
     torch.manual_seed(seed)
-    net = End2RaceNet(variant_config(variant))
+    net = End2RaceNet(variant_config(variant, **network))
     save_policy(path, net, info={"stage": "bc", "seed": seed})
     return path
 
@@ -80,10 +80,10 @@ def test_actor_parameter_count_is_the_paper_network_plus_log_std():
     assert torch.allclose(policy.log_std.exp(), torch.tensor([0.05, 0.5]))
 
 
-@pytest.mark.parametrize("variant,critic", [("gru", "shared"), ("lstm", "separate")])
-def test_policy_from_bc_gives_the_bc_actions_and_extracts_back(variant, critic):
+@pytest.mark.parametrize("variant,critic,mixture", [("gru", "shared", 0), ("lstm", "separate", 0), ("gru", "shared", 3)])
+def test_policy_from_bc_gives_the_bc_actions_and_extracts_back(variant, critic, mixture):
     torch.manual_seed(1)
-    net = End2RaceNet(variant_config(variant)).eval()
+    net = End2RaceNet(variant_config(variant, mixture=mixture)).eval()
     policy = _policy(net, critic)
     obs = _obs(3, 25)
     with torch.no_grad():
@@ -183,6 +183,17 @@ def test_lstm_variant_runs_one_iteration(scenario_file, tmp_path):
                           progress=False)
     net, _ = load_policy(result.policy_path, expect="lstm")
     assert net.config.core == "lstm" and len(read_curve_rows(result.curve_path)) == 1
+
+
+def test_a_mixture_head_is_fine_tuned_on_its_chosen_mode(scenario_file, tmp_path):
+    ckpt = _bc_checkpoint(tmp_path / "mix.ckpt", mixture=3)
+    with pytest.raises(TrainingError, match=r"mixture=3 \(expected 0\)"):  # the variant alone is the plain head
+        finetune_ppo(ckpt, tmp_path / "refused", _config(scenario_file, iterations=1, variant="gru"), progress=False)
+    result = finetune_ppo(ckpt, tmp_path / "run", _config(scenario_file, iterations=1, variant="gru",
+                                                            network={"mixture": 3}), progress=False)
+    net, _ = load_policy(result.policy_path, expect=variant_config("gru", mixture=3))
+    start, _ = load_policy(ckpt)
+    assert not torch.equal(net.head[2].linear.weight, start.head[2].linear.weight)  # PPO moved the head
 
 
 def test_checkpoint_of_another_variant_is_a_training_error(gru_ckpt, scenario_file, tmp_path):
@@ -316,6 +327,20 @@ _TIMING = ("rollout_seconds", "train_seconds", "seconds")
 
 def _untimed(rows):
     return [{k: v for k, v in r.items() if k not in _TIMING} for r in rows]
+
+
+def test_a_run_of_an_older_version_resumes(gru_ckpt, scenario_file, tmp_path):
+    """A run.json written before a PPOConfig or NetworkConfig field existed is the same run: the
+    field then meant its default."""
+    import json
+
+    finetune_ppo(gru_ckpt, tmp_path / "r", _config(scenario_file, iterations=1), progress=False)
+    path = tmp_path / "r" / "run.json"
+    doc = json.loads(path.read_text())
+    del doc["ppo_config"]["network"], doc["network"]["mixture"], doc["network"]["mixture_drive"]
+    path.write_text(json.dumps(doc))
+    again = finetune_ppo(gru_ckpt, tmp_path / "r", _config(scenario_file, iterations=2), progress=False)
+    assert again.iterations_this_run == 1
 
 
 def test_resume_equals_an_uninterrupted_run(gru_ckpt, scenario_file, tmp_path, monkeypatch):

@@ -8,7 +8,12 @@ Read as three stages, each its own module so that SB3 policies can reuse them:
    learnable mask embedding, so the policy learns to drive when speed is unreliable.
 2. A temporal core: ``gru`` (the paper's: one GRU layer, 420 units), ``lstm``,
    ``mlp`` (no memory), or ``transformer`` (attention over the last 20 steps).
-3. The head: Linear(→128) → ReLU → Linear(128→2) = (steer [rad], speed [m/s]).
+3. The head: Linear(→128) → ReLU → Linear(128→2) = (steer [rad], speed [m/s]); or, with
+   ``mixture = K``, a mixture-density head (`MixtureHead`): K Gaussians over (steer, speed)
+   trained by likelihood, driving with the mean of the most probable one: an expert that
+   passes left in some starts and right in others is copied as one side at a time, not as
+   the timid average a squared-error head learns (measured: it also switches side a few
+   times an episode, and races worse; docs/results.md).
 
 Every core keeps its recurrent state as one flat ``(batch, state_size)`` tensor whose
 zeros are the initial state, so stepping, exporting (TorchScript, ONNX) and resetting
@@ -28,6 +33,7 @@ from f1tenth_h2h.errors import PolicyError
 
 CORES = ("gru", "lstm", "mlp", "transformer")
 NORMALISATIONS = ("sigmoid", "linear", "none")
+MIXTURE_DRIVES = ("mode", "mean")
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,10 @@ class NetworkConfig:
         head_hidden: hidden width of the head.
         history: transformer context length (steps).
         layers, heads, ff: transformer encoder layers, attention heads, feed-forward width.
+        mixture: 0 = the paper's head (one action, trained by squared error); ``K >= 2`` =
+            a `MixtureHead` of K components (trained by their likelihood).
+        mixture_drive: what a mixture head drives: ``mode`` (the mean of the most probable
+            component) or ``mean`` (the weighted mean of all components).
     """
 
     core: str = "gru"
@@ -61,6 +71,8 @@ class NetworkConfig:
     layers: int = 2
     heads: int = 3
     ff: int = 420
+    mixture: int = 0
+    mixture_drive: str = "mode"
 
     def __post_init__(self) -> None:
         if self.core not in CORES:
@@ -79,6 +91,11 @@ class NetworkConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
                 raise PolicyError(f"NetworkConfig.{name} must be a positive integer, got {value!r}")
+        if isinstance(self.mixture, bool) or not isinstance(self.mixture, numbers.Integral) or self.mixture < 0 \
+                or self.mixture == 1:
+            raise PolicyError(f"NetworkConfig.mixture must be 0 (no mixture) or an integer >= 2, got {self.mixture!r}")
+        if self.mixture_drive not in MIXTURE_DRIVES:
+            raise PolicyError(f"NetworkConfig.mixture_drive must be one of {MIXTURE_DRIVES}, got {self.mixture_drive!r}")
         if self.core == "transformer" and self.embed_dim % self.heads:
             raise PolicyError(f"transformer: {self.heads} heads do not divide the {self.embed_dim}-d embedding")
 
@@ -116,6 +133,9 @@ VARIANTS: dict[str, NetworkConfig] = {
 
 def variant_config(variant: str | NetworkConfig, **overrides: Any) -> NetworkConfig:
     """The `NetworkConfig` of a named variant (see `VARIANTS`), with field overrides."""
+    unknown = set(overrides) - set(NetworkConfig.__dataclass_fields__)
+    if unknown:
+        raise PolicyError(f"unknown NetworkConfig fields {sorted(unknown)}")
     if isinstance(variant, NetworkConfig):
         return replace(variant, **overrides)
     if variant not in VARIANTS:
@@ -230,6 +250,43 @@ class TransformerCore(nn.Module):
 _CORE_CLASSES = {"gru": GRUCore, "lstm": LSTMCore, "mlp": MLPCore, "transformer": TransformerCore}
 
 
+# ------------------------------------------------------------------ stage 3: a mixture head
+class MixtureHead(nn.Module):
+    """The head's last layer as K components: a weight, and a Gaussian over (steer, speed) each.
+
+    ``forward`` gives the mean of the most probable component, so the network drives one
+    mode of what it learned (``drive="mode"``), or the weighted mean of all (``"mean"``);
+    `parameters_of` gives what the BC loss needs (`f1tenth_h2h.training.bc.mixture_loss`).
+    As the last layer of a deterministic head it is also SB3's ``action_net``: PPO's
+    Gaussian is centred on what it drives.
+    """
+
+    LOG_STD_RANGE = (-6.0, 0.0)
+    """Clamp of the log-stds: at most 1 rad or 1 m/s, since a wider std slows its mean's learning
+    (the gradient is z / σ): with e² as the top, the quick BC's validation speed MSE after 3
+    epochs was 1.40 (m/s)², with 1 it was 0.28."""
+
+    def __init__(self, in_features: int, components: int, drive: str = "mode") -> None:
+        super().__init__()
+        self.components, self.drive = components, drive
+        self.linear = nn.Linear(in_features, components * 5)
+
+    def parameters_of(self, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(logits (..., K), means (..., K, 2), log_std (..., K, 2))`` of the components."""
+        k = self.components
+        out = self.linear(hidden)
+        means = out[..., k:3 * k].unflatten(-1, (k, 2))
+        log_std = out[..., 3 * k:].unflatten(-1, (k, 2)).clamp(*self.LOG_STD_RANGE)
+        return out[..., :k], means, log_std
+
+    def forward(self, hidden: torch.Tensor) -> torch.Tensor:
+        logits, means, _ = self.parameters_of(hidden)
+        if self.drive == "mean":
+            return (torch.softmax(logits, dim=-1).unsqueeze(-1) * means).sum(dim=-2)
+        pick = logits.argmax(dim=-1, keepdim=True).unsqueeze(-1).expand(*logits.shape[:-1], 1, 2)
+        return torch.gather(means, -2, pick).squeeze(-2)
+
+
 # ------------------------------------------------------------------ the network
 class End2RaceNet(nn.Module):
     """Flat observations in, ``(steer, speed)`` out, with a flat recurrent state.
@@ -247,9 +304,10 @@ class End2RaceNet(nn.Module):
         self.config = config or NetworkConfig()
         self.encoder = ObservationEncoder(self.config)
         self.core = _CORE_CLASSES[self.config.core](self.config)
-        self.head = nn.Sequential(
-            nn.Linear(self.core.output_dim, self.config.head_hidden), nn.ReLU(), nn.Linear(self.config.head_hidden, 2)
-        )
+        c = self.config
+        first = nn.Linear(self.core.output_dim, c.head_hidden)  # built first: the paper head's init order
+        last = MixtureHead(c.head_hidden, c.mixture, c.mixture_drive) if c.mixture else nn.Linear(c.head_hidden, 2)
+        self.head = nn.Sequential(first, nn.ReLU(), last)
 
     @property
     def state_size(self) -> int:
@@ -259,12 +317,16 @@ class End2RaceNet(nn.Module):
         """The episode-start state: zeros ``(batch, state_size)``."""
         return torch.zeros(batch, self.state_size, device=device)
 
-    def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def features(self, obs: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stages 1 and 2: ``(batch, time, B + 1)`` → the core's output ``(batch, time, H)`` and state."""
         if obs.dim() != 3:
             raise PolicyError(f"End2RaceNet.forward wants (batch, time, {self.config.input_dim}); got {tuple(obs.shape)}")
         if state is None:
             state = self.initial_state(obs.shape[0], obs.device)
-        features, state = self.core(self.encoder(obs), state)
+        return self.core(self.encoder(obs), state)
+
+    def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        features, state = self.features(obs, state)
         return self.head(features), state
 
     def step(self, obs: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -10,6 +10,7 @@ End2RaceNet                            End2RacePolicy
 ``core.rnn`` (nn.GRU / nn.LSTM)        ``lstm_actor`` (`GRUAsLSTM` / nn.LSTM)
 ``head[0]`` Linear(420→128) + ReLU     ``mlp_extractor.policy_net``
 ``head[2]`` Linear(128→2)              ``action_net`` (the Gaussian's mean)
+  or a `MixtureHead`                     the same `MixtureHead` (its chosen mode)
 =====================================  =============================================
 
 plus a learnable per-dimension ``log_std`` and a freshly initialised value head, so
@@ -39,7 +40,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from f1tenth_h2h.errors import PolicyError
-from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, ObservationEncoder
+from f1tenth_h2h.policies.network import End2RaceNet, MixtureHead, NetworkConfig, ObservationEncoder
 
 SUPPORTED_CORES = ("gru", "lstm")
 CRITICS = ("shared", "separate")
@@ -139,6 +140,8 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
             self.lstm_actor = GRUAsLSTM(self.features_dim, config.hidden)
             if self.lstm_critic is not None:
                 self.lstm_critic = GRUAsLSTM(self.features_dim, config.hidden)
+        if config.mixture:  # the Gaussian's mean is the mixture head's chosen mode
+            self.action_net = MixtureHead(config.head_hidden, config.mixture, config.mixture_drive)
         with th.no_grad():
             self.log_std.copy_(th.log(th.tensor(std, dtype=th.float32)))
         self.to(self.device)

@@ -210,6 +210,46 @@ def masked_bc_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     return speed_weight * speed_mse + steer_mse, steer_mse, speed_mse
 
 
+def mixture_loss(logits: torch.Tensor, means: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor,
+                 mask: torch.Tensor) -> torch.Tensor:
+    """Masked mean negative log-likelihood of ``target (E, T, 2)`` under a `MixtureHead`, with the
+    components competing on the steering only.
+
+    The steering's likelihood is the mixture's; each component's speed Gaussian then counts
+    as much as that component owns the step (its posterior given the steering, held fixed).
+    Each std sets its own scale, so steer (rad) and speed (m/s) need no weight against each
+    other. Measured on the quick demonstrations: with a joint mixture over both, one broad
+    component took all the weight (the speed, alike in every mode, decided who owned each
+    step); with a squared-error speed term beside the likelihood, the speed was still 0.7 m/s
+    off after 15 epochs (its gradient is tiny against the likelihood's).
+    """
+    half_log_2pi = 0.5 * math.log(2.0 * math.pi)
+    z = (target.unsqueeze(-2) - means) * torch.exp(-log_std)
+    nll_parts = 0.5 * z.square() + log_std + half_log_2pi  # (E, T, K, 2)
+    joint = torch.log_softmax(logits, dim=-1) - nll_parts[..., 0]
+    owner = torch.softmax(joint, dim=-1).detach()
+    loss = -torch.logsumexp(joint, dim=-1) + (owner * nll_parts[..., 1]).sum(dim=-1)
+    m = mask.to(loss.dtype)
+    return (loss * m).sum() / m.sum().clamp(min=1.0)
+
+
+def network_bc_loss(net: End2RaceNet, features: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                    speed_weight: float = 0.05) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(loss, steer_mse, speed_mse)`` of ``net``'s head on the core's ``features``.
+
+    The paper's head is trained by `masked_bc_loss`; a mixture head by `mixture_loss`, its
+    MSEs (of the action it drives, the most probable mode) then only reported. An epoch's
+    curve row and the best-epoch choice use those MSEs for every head, so curves compare.
+    """
+    if not net.config.mixture:
+        return masked_bc_loss(net.head(features), target, mask, speed_weight)
+    hidden = net.head[:2](features)
+    loss = mixture_loss(*net.head[2].parameters_of(hidden), target, mask)
+    with torch.no_grad():
+        _, steer_mse, speed_mse = masked_bc_loss(net.head[2](hidden), target, mask, speed_weight)
+    return loss, steer_mse, speed_mse
+
+
 def _as_arrays(data: Any, drop_collisions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if isinstance(data, tuple) and len(data) == 3:
         return tuple(np.asarray(a) for a in data)  # type: ignore[return-value]
@@ -267,7 +307,7 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
     def batches():
         for idx in _batches(len(order), batch_size, order):
             x, y, m = _to_device(arrays, idx, device)
-            yield (lambda: net(x)[0]), y, m
+            yield (lambda: net.features(x)[0]), y, m
 
     return _run_batches(net, batches(), speed_weight, optimizer, grad_clip)
 
@@ -290,12 +330,12 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
 
 def _run_batches(net: End2RaceNet, batches, speed_weight: float, optimizer: torch.optim.Optimizer | None,
                  grad_clip: float | None) -> dict[str, float]:
-    """The loss (and, with ``optimizer``, a step) of each ``(predict, targets, mask)`` batch; the pass's
-    step-weighted mean losses."""
+    """The loss (and, with ``optimizer``, a step) of each ``(predict, targets, mask)`` batch, ``predict``
+    giving the core's features; the pass's step-weighted mean losses."""
     steer_sum = speed_sum = steps = 0.0
     for predict, y, m in batches:
         with torch.set_grad_enabled(optimizer is not None):
-            loss, steer, speed = masked_bc_loss(predict(), y, m, speed_weight)
+            loss, steer, speed = network_bc_loss(net, predict(), y, m, speed_weight)
         if optimizer is not None:
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -346,7 +386,7 @@ def _same_bc_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     # a field an older version did not write meant its default then
     stored = {**BCConfig().to_dict(), **old.get("bc_config", {})}
     diff = config_differences(stored, new["bc_config"], RESUMABLE_CHANGES)
-    if old.get("network") != new["network"]:
+    if {**NetworkConfig().to_dict(), **old.get("network", {})} != new["network"]:
         diff.append("network config")
     old_ds, new_ds = old.get("dataset", {}), new["dataset"]
     for k in ("fingerprint", "n_episodes", "n_kept", "val_scenarios"):

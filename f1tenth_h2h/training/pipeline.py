@@ -344,9 +344,11 @@ def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: An
     """RecurrentPPO fine-tuning from the GRU BC policy (and the LSTM one)."""
     from f1tenth_h2h.training.ppo import finetune_ppo
 
-    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru"), final_bc(preset, paths))}
+    network = dict(preset.bc.network)  # the head options the BC networks were trained with
+    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru", network=network), final_bc(preset, paths))}
     if preset.ppo_lstm is not None:
-        runs["lstm"] = (dataclasses.replace(preset.ppo_lstm, variant="lstm"), ablation_checkpoint(preset, paths, "lstm"))
+        runs["lstm"] = (dataclasses.replace(preset.ppo_lstm, variant="lstm", network=network),
+                        ablation_checkpoint(preset, paths, "lstm"))
     out = {}
     for core, (config, start) in runs.items():
         if not start.is_file():

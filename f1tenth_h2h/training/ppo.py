@@ -28,7 +28,7 @@ import io
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +105,8 @@ class PPOConfig:
         align_episodes: restart every world at each iteration (needs ``n_steps`` to cover
             the scenario duration).
         variant: if set, the BC checkpoint must be this End2Race variant (e.g. ``"gru"``).
+        network: with ``variant``, `NetworkConfig` field overrides the checkpoint must also
+            have (as `BCConfig.network`), e.g. ``{"mixture": 3}``.
         reward_progress, reward_collision, reward_time: the env's `RewardConfig`.
         device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
         seed: seeds the model, the scenario noise and the env.
@@ -138,6 +140,7 @@ class PPOConfig:
     sequence_steps: int | None = None
     align_episodes: bool = True
     variant: str | None = None
+    network: dict = field(default_factory=dict)
     reward_progress: float = _REWARD.progress
     reward_collision: float = _REWARD.collision
     reward_time: float = _REWARD.time
@@ -307,11 +310,15 @@ def _run_doc(config: PPOConfig, bc_path: Path, network: dict[str, Any], n_envs: 
 
 def _same_ppo_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """What makes a stored PPO run another one: its config, BC checkpoint or network (`RunFolder.differences`)."""
-    diff = config_differences(old.get("ppo_config", {}), new["ppo_config"], RESUMABLE_CHANGES)
+    from f1tenth_h2h.policies.network import NetworkConfig
+
+    # a field an older version did not write meant its default then
+    stored = {**PPOConfig().to_dict(), **old.get("ppo_config", {})}
+    diff = config_differences(stored, new["ppo_config"], RESUMABLE_CHANGES)
     if old.get("bc_sha256") != new["bc_sha256"]:
         diff.append(f"bc checkpoint: {old.get('bc_checkpoint')!r} there vs {new['bc_checkpoint']!r} now "
                     "(contents differ)")
-    if old.get("network") != new["network"]:
+    if {**NetworkConfig().to_dict(), **old.get("network", {})} != new["network"]:
         diff.append("network config")
     return diff
 
@@ -361,11 +368,12 @@ def _logger(out: Path):
     return configure(str(out / "tb") if formats else None, formats)
 
 
-def _load_bc(path: Path, variant: str | None):
+def _load_bc(path: Path, variant: str | None, network: dict | None = None):
     from f1tenth_h2h.policies.checkpoint import load_policy
+    from f1tenth_h2h.policies.network import variant_config
 
     try:
-        return load_policy(path, expect=variant)
+        return load_policy(path, expect=variant_config(variant, **(network or {})) if variant else None)
     except PolicyError as err:
         raise TrainingError(f"BC checkpoint cannot start this PPO run: {err}") from err
 
@@ -387,7 +395,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     if config.torch_threads is not None:
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
-    net, bc_info = _load_bc(bc_path, config.variant)
+    net, bc_info = _load_bc(bc_path, config.variant, config.network)
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)

@@ -54,11 +54,12 @@ def gather_windows(arrays: tuple[torch.Tensor, ...], rows: np.ndarray, starts: n
 
 
 def window_forward(net: End2RaceNet, burn: torch.Tensor, x: torch.Tensor, at_start: torch.Tensor) -> torch.Tensor:
-    """The network's actions on the windows ``x``, each from its burnt-in state (zeros at an episode start)."""
+    """The network's core features on the windows ``x`` (its head turns them into actions), each from
+    its burnt-in state (zeros at an episode start)."""
     state = None
     if burn.shape[1] > 0:
         with torch.no_grad():
-            _, state = net(burn)
+            _, state = net.features(burn)
         state = torch.where(at_start[:, None], torch.zeros_like(state), state)
-    pred, _ = net(x, state)
-    return pred
+    features, _ = net.features(x, state)
+    return features
