@@ -18,6 +18,7 @@ from f1tenth_h2h.agents.registry import list_agents, make_agent, register_agent
 
 __all__ = [
     "Agent",
+    "EnsembleAgent",
     "FollowTheGap",
     "LearnedAgent",
     "PurePursuit",
@@ -37,6 +38,7 @@ _LAZY = {
     "PurePursuit": "f1tenth_h2h.agents.pure_pursuit",
     "FollowTheGap": "f1tenth_h2h.agents.follow_the_gap",
     "LearnedAgent": "f1tenth_h2h.agents.learned",
+    "EnsembleAgent": "f1tenth_h2h.agents.ensemble",
     "check_agent": "f1tenth_h2h.agents.checks",
 }
 

@@ -28,6 +28,7 @@ _REGISTRY: dict[str, Callable[..., Any] | str] = {
     "lattice": "f1tenth_h2h.agents.lattice:LatticePlanner",
     "follow_the_gap": "f1tenth_h2h.agents.follow_the_gap:FollowTheGap",
     "learned": "f1tenth_h2h.agents.learned:LearnedAgent",
+    "ensemble": "f1tenth_h2h.agents.ensemble:EnsembleAgent",
     "end2race": "f1tenth_h2h.agents.end2race:End2RaceAgent",
 }
 
