@@ -224,3 +224,32 @@ def test_cosine_learning_rate_known_values():
     assert epoch_lr(BCConfig(epochs=3, lr=2e-4), 3) == 2e-4  # no lr_final: constant (the paper's)
     with pytest.raises(TrainingError, match="lr_final"):
         BCConfig(lr_final=-1.0)
+
+
+def test_a_weight_average_is_what_is_validated_saved_and_resumed(dataset_dir, tmp_path):
+    plain = train_bc(dataset_dir, tmp_path / "plain", _cfg(epochs=3), progress=False)
+    # a decay of ~0 averages over the last step only: the plain run, bit for bit
+    nearly_none = train_bc(dataset_dir, tmp_path / "d0", _cfg(epochs=3, ema_decay=1e-12), progress=False)
+    assert _curve(nearly_none.curve_path)[-1]["val_loss"] == _curve(plain.curve_path)[-1]["val_loss"]
+    assert all(torch.equal(a, b) for a, b in zip(_weights(nearly_none.policy_path).values(),
+                                                  _weights(plain.policy_path).values()))
+    # a real average: the train losses (of the raw weights) are the plain run's, the validation is not
+    ema = train_bc(dataset_dir, tmp_path / "ema", _cfg(epochs=3, ema_decay=0.9), progress=False)
+    got, want = _curve(ema.curve_path), _curve(plain.curve_path)
+    assert [r["train_loss"] for r in got] == [r["train_loss"] for r in want]
+    assert [r["val_loss"] for r in got] != [r["val_loss"] for r in want]
+    state = torch.load(ema.state_path, weights_only=True)
+    assert any(not torch.equal(state["average"][k], state["model"][k]) for k in state["model"])
+    if ema.best_epoch == 3:  # the policy is the average, not the raw weights
+        assert all(torch.equal(v, state["average"][k]) for k, v in _weights(ema.policy_path).items())
+    # resuming keeps the average: 1 epoch then 3 equals 3 at once
+    train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=1, ema_decay=0.9), progress=False)
+    resumed = train_bc(dataset_dir, tmp_path / "r", _cfg(epochs=3, ema_decay=0.9), progress=False)
+    assert _curve(resumed.curve_path) == [{**r, "seconds": s["seconds"]} for r, s in
+                                          zip(got, _curve(resumed.curve_path))]
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, 1.5, "0.9", True, 1])
+def test_a_bad_ema_decay_is_named(bad):
+    with pytest.raises(TrainingError, match="ema_decay"):
+        BCConfig(ema_decay=bad)

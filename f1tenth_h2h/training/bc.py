@@ -22,6 +22,7 @@ uninterrupted one bit for bit.
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import json
 import math
@@ -86,6 +87,11 @@ class BCConfig:
             a small share of the steps but where a student crashes.
         init_from: an End2Race ``.ckpt`` of this architecture to start from instead of a
             fresh network (fine-tuning, e.g. after a DAgger round); None = fresh.
+        ema_decay: if set, a running (Polyak) average of the weights, updated after every
+            optimiser step with this decay (0.998: about the last 500 steps), is what is
+            validated, chosen as the best epoch and saved as the policy. None = the weights
+            as trained (the paper's). Two seeds of the quick BC differ by 6.6 points of
+            Austin safety; an average over many steps is meant to damp that.
     """
 
     variant: str = "gru"
@@ -108,6 +114,7 @@ class BCConfig:
     chunk_steps: int | None = None
     burn_in: int = 40
     init_from: str | None = None
+    ema_decay: float | None = None
 
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
@@ -139,6 +146,8 @@ class BCConfig:
                 and math.isfinite(self.collided_tail) and self.collided_tail >= 0):
             raise TrainingError(f"BCConfig.collided_tail must be None or a number of seconds >= 0, "
                                 f"got {self.collided_tail!r}")
+        if self.ema_decay is not None and not (isinstance(self.ema_decay, float) and 0.0 < self.ema_decay < 1.0):
+            raise TrainingError(f"BCConfig.ema_decay must be None or a float in (0, 1), got {self.ema_decay!r}")
         if self.chunk_steps is not None:
             positive_int("chunk_steps")
         longest = self.chunk_steps if self.chunk_steps is not None else self.burn_in
@@ -299,7 +308,7 @@ def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, ba
 
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
                device: torch.device, speed_weight: float, optimizer: torch.optim.Optimizer | None = None,
-               grad_clip: float | None = None) -> dict[str, float]:
+               grad_clip: float | None = None, after_step: Any = None) -> dict[str, float]:
     """One pass over the whole episodes ``order``; trains when ``optimizer`` is given.
 
     Returns step-weighted mean losses over the pass (for training: as the weights moved).
@@ -309,11 +318,12 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
             x, y, m = _to_device(arrays, idx, device)
             yield (lambda: net.features(x)[0]), y, m
 
-    return _run_batches(net, batches(), speed_weight, optimizer, grad_clip)
+    return _run_batches(net, batches(), speed_weight, optimizer, grad_clip, after_step)
 
 
 def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: np.ndarray, config: BCConfig,
-                      device: torch.device, optimizer: torch.optim.Optimizer, epoch: int) -> dict[str, float]:
+                      device: torch.device, optimizer: torch.optim.Optimizer, epoch: int,
+                      after_step: Any = None) -> dict[str, float]:
     """One training pass over the windows of the episodes ``rows`` (`f1tenth_h2h.training.windows`)."""
     lengths = (arrays[2] > 0).sum(dim=1).numpy()
     win_rows, starts = episode_windows(lengths, rows, config.chunk_steps, _epoch_seed(config.seed, epoch))
@@ -325,11 +335,11 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
                                                      config.burn_in, device)
             yield (lambda: window_forward(net, burn, x, at_start)), y, m
 
-    return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip)
+    return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip, after_step)
 
 
 def _run_batches(net: End2RaceNet, batches, speed_weight: float, optimizer: torch.optim.Optimizer | None,
-                 grad_clip: float | None) -> dict[str, float]:
+                 grad_clip: float | None, after_step: Any = None) -> dict[str, float]:
     """The loss (and, with ``optimizer``, a step) of each ``(predict, targets, mask)`` batch, ``predict``
     giving the core's features; the pass's step-weighted mean losses."""
     steer_sum = speed_sum = steps = 0.0
@@ -342,6 +352,8 @@ def _run_batches(net: End2RaceNet, batches, speed_weight: float, optimizer: torc
             if grad_clip is not None:
                 torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
             optimizer.step()
+            if after_step is not None:
+                after_step()
         n = float(m.sum())
         steer_sum += float(steer.detach()) * n
         speed_sum += float(speed.detach()) * n
@@ -466,7 +478,7 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
         saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress)
         if not folder.file("policy.ckpt").exists() and run.best["weights"] is not None:
             # e.g. epochs not raised on a finished run
-            _checkpoint(folder.path, run.net, run.optimizer, saved_epoch, run.curve, run.best, folder.identity, config)
+            _checkpoint(folder.path, run, saved_epoch, folder.identity, config)
     last = run.curve[-1] if run.curve else {"train_loss": math.nan, "val_loss": math.nan}
     return BCResult(out_dir=folder.path, policy_path=folder.file("policy.ckpt"), curve_path=folder.file("curve.csv"),
                     state_path=folder.file("last.pt"), epochs_run=max(0, config.epochs - run.start),
@@ -522,6 +534,16 @@ class _Run:
     curve: list[dict[str, float]]
     best: dict[str, Any]
     start: int  # epochs done before this call
+    average: End2RaceNet | None = None  # the running average of the weights (BCConfig.ema_decay)
+
+    def policy_net(self) -> End2RaceNet:
+        """The weights that are validated and saved: the average if one is kept."""
+        return self.average if self.average is not None else self.net
+
+    def update_average(self, decay: float) -> None:
+        with torch.no_grad():
+            for mine, theirs in zip(self.average.parameters(), self.net.parameters()):
+                mine.lerp_(theirs, 1.0 - decay)
 
 
 def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run:
@@ -542,15 +564,20 @@ def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run
         start_net, _ = load_policy(config.init_from, expect=net_cfg)
         net.load_state_dict(start_net.state_dict())
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+    average = copy.deepcopy(net).eval().requires_grad_(False) if config.ema_decay is not None else None
     if state is None:
-        return _Run(net, optimizer, [], {"epoch": 0, "loss": math.inf, "weights": None}, 0)
+        return _Run(net, optimizer, [], {"epoch": 0, "loss": math.inf, "weights": None}, 0, average)
     net.load_state_dict(state["model"])
+    if average is not None:
+        if not state.get("average"):
+            raise TrainingError(f"{state_path} holds no weight average, but ema_decay is set")
+        average.load_state_dict(state["average"])
     optimizer.load_state_dict(state["optimizer"])
     curve = [dict(zip(CURVE_COLUMNS, row)) for row in state["curve"]]
     best = {"epoch": int(state["best_epoch"]), "loss": float(state["best_loss"]),
             "weights": state["best_model"] or None}
     write_curve(folder.file("curve.csv"), CURVE_COLUMNS, curve)  # drop rows of epochs lost since the last save
-    return _Run(net, optimizer, curve, best, int(state["epoch"]))
+    return _Run(net, optimizer, curve, best, int(state["epoch"]), average)
 
 
 def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[torch.Tensor, ...],
@@ -573,7 +600,7 @@ def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[
             bar.update(1)
             bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{row['val_loss']:.4g}", best=run.best["epoch"])
             if epoch % config.checkpoint_every == 0 or epoch == config.epochs:
-                _checkpoint(folder.path, run.net, run.optimizer, epoch, run.curve, run.best, folder.identity, config)
+                _checkpoint(folder.path, run, epoch, folder.identity, config)
                 saved_epoch = epoch
     finally:
         bar.close()
@@ -591,13 +618,14 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
     for group in run.optimizer.param_groups:
         group["lr"] = epoch_lr(config, epoch)
     run.net.train()
+    after_step = (lambda: run.update_average(config.ema_decay)) if run.average is not None else None
     if config.chunk_steps:
-        tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch)
+        tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch, after_step)
     else:
         tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
-                        run.optimizer, config.grad_clip)
+                        run.optimizer, config.grad_clip, after_step)
     run.net.eval()
-    va = _run_epoch(run.net, arrays, val_rows, config.batch_size, device, config.speed_weight)
+    va = _run_epoch(run.policy_net(), arrays, val_rows, config.batch_size, device, config.speed_weight)
     row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
            "train_steer_mse": tr["steer_mse"], "train_speed_mse": tr["speed_mse"],
            "val_steer_mse": va["steer_mse"], "val_speed_mse": va["speed_mse"],
@@ -606,13 +634,13 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
     score = va["loss"] if len(val_rows) else tr["loss"]
     if score < run.best["loss"]:
         run.best = {"epoch": epoch, "loss": score,
-                    "weights": {k: v.detach().cpu().clone() for k, v in run.net.state_dict().items()}}
+                    "weights": {k: v.detach().cpu().clone() for k, v in run.policy_net().state_dict().items()}}
     return row
 
 
-def _checkpoint(out: Path, net: End2RaceNet, optimizer: torch.optim.Optimizer, epoch: int,
-                curve: list[dict[str, float]], best: dict[str, Any], run: dict[str, Any], config: BCConfig) -> None:
+def _checkpoint(out: Path, training: _Run, epoch: int, run: dict[str, Any], config: BCConfig) -> None:
     """Write policy.ckpt (best weights so far), then last.pt: both describe the same epoch."""
+    net, optimizer, curve, best = training.net, training.optimizer, training.curve, training.best
     if best["weights"] is not None:
         best_net = End2RaceNet(net.config)
         best_net.load_state_dict(best["weights"])
@@ -628,4 +656,6 @@ def _checkpoint(out: Path, net: End2RaceNet, optimizer: torch.optim.Optimizer, e
         "model": {k: v.detach().cpu() for k, v in net.state_dict().items()}, "optimizer": optimizer.state_dict(),
         "best_epoch": best["epoch"], "best_loss": best["loss"], "best_model": best["weights"] or {},
         "curve": [[r[c] for c in CURVE_COLUMNS] for r in curve],
+        "average": ({k: v.detach().cpu() for k, v in training.average.state_dict().items()}
+                    if training.average is not None else {}),
     })
