@@ -90,8 +90,8 @@ class BCConfig:
         ema_decay: if set, a running (Polyak) average of the weights, updated after every
             optimiser step with this decay (0.998: about the last 500 steps), is what is
             validated, chosen as the best epoch and saved as the policy. None = the weights
-            as trained (the paper's). Two seeds of the quick BC differ by 6.6 points of
-            Austin safety; an average over many steps is meant to damp that.
+            as trained (the paper's). Three seeds of the quick BC span 6.6 points of Austin
+            safety; an average over many steps damps that (docs/results.md, fifth round).
     """
 
     variant: str = "gru"
