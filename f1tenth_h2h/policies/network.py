@@ -281,6 +281,10 @@ class MixtureHead(nn.Module):
 
     def forward(self, hidden: torch.Tensor) -> torch.Tensor:
         logits, means, _ = self.parameters_of(hidden)
+        return self.action_of(logits, means)
+
+    def action_of(self, logits: torch.Tensor, means: torch.Tensor) -> torch.Tensor:
+        """The ``(..., 2)`` action these components drive (see ``drive``)."""
         if self.drive == "mean":
             return (torch.softmax(logits, dim=-1).unsqueeze(-1) * means).sum(dim=-2)
         pick = logits.argmax(dim=-1, keepdim=True).unsqueeze(-1).expand(*logits.shape[:-1], 1, 2)

@@ -41,7 +41,8 @@ from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
 from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
 from f1tenth_h2h.training.windows import episode_windows, gather_windows, window_forward
-from f1tenth_h2h.training.runs import RunFolder, config_differences, config_from_dict, resolve_device, write_curve
+from f1tenth_h2h.training.runs import (RunFolder, config_differences, config_from_dict, resolve_device, with_defaults,
+                                       write_curve)
 
 STATE_FORMAT = "f1tenth_h2h.bc_state"
 STATE_VERSION = 1
@@ -252,10 +253,11 @@ def network_bc_loss(net: End2RaceNet, features: torch.Tensor, target: torch.Tens
     """
     if not net.config.mixture:
         return masked_bc_loss(net.head(features), target, mask, speed_weight)
-    hidden = net.head[:2](features)
-    loss = mixture_loss(*net.head[2].parameters_of(hidden), target, mask)
+    head = net.head[2]
+    logits, means, log_std = head.parameters_of(net.head[:2](features))
+    loss = mixture_loss(logits, means, log_std, target, mask)
     with torch.no_grad():
-        _, steer_mse, speed_mse = masked_bc_loss(net.head[2](hidden), target, mask, speed_weight)
+        _, steer_mse, speed_mse = masked_bc_loss(head.action_of(logits, means), target, mask, speed_weight)
     return loss, steer_mse, speed_mse
 
 
@@ -395,10 +397,9 @@ def _run_doc(config: BCConfig, dataset: dict[str, Any]) -> dict[str, Any]:
 
 def _same_bc_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """What makes a stored BC run another one: its config, network or dataset (`RunFolder.differences`)."""
-    # a field an older version did not write meant its default then
-    stored = {**BCConfig().to_dict(), **old.get("bc_config", {})}
+    stored = with_defaults(BCConfig().to_dict(), old.get("bc_config"))
     diff = config_differences(stored, new["bc_config"], RESUMABLE_CHANGES)
-    if {**NetworkConfig().to_dict(), **old.get("network", {})} != new["network"]:
+    if with_defaults(NetworkConfig().to_dict(), old.get("network")) != new["network"]:
         diff.append("network config")
     old_ds, new_ds = old.get("dataset", {}), new["dataset"]
     for k in ("fingerprint", "n_episodes", "n_kept", "val_scenarios"):

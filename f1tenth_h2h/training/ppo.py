@@ -46,6 +46,7 @@ from f1tenth_h2h.training.runs import (
     resolve_device,
     rng_states,
     set_rng_states,
+    with_defaults,
     write_curve,
 )
 
@@ -312,13 +313,12 @@ def _same_ppo_run(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """What makes a stored PPO run another one: its config, BC checkpoint or network (`RunFolder.differences`)."""
     from f1tenth_h2h.policies.network import NetworkConfig
 
-    # a field an older version did not write meant its default then
-    stored = {**PPOConfig().to_dict(), **old.get("ppo_config", {})}
+    stored = with_defaults(PPOConfig().to_dict(), old.get("ppo_config"))
     diff = config_differences(stored, new["ppo_config"], RESUMABLE_CHANGES)
     if old.get("bc_sha256") != new["bc_sha256"]:
         diff.append(f"bc checkpoint: {old.get('bc_checkpoint')!r} there vs {new['bc_checkpoint']!r} now "
                     "(contents differ)")
-    if {**NetworkConfig().to_dict(), **old.get("network", {})} != new["network"]:
+    if with_defaults(NetworkConfig().to_dict(), old.get("network")) != new["network"]:
         diff.append("network config")
     return diff
 

@@ -66,6 +66,12 @@ def config_from_dict(cls: type[C], d: Mapping[str, Any]) -> C:
     return cls(**d)
 
 
+def with_defaults(defaults: Mapping[str, Any], stored: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A stored config dict with every field it lacks set to ``defaults``'s: a field an older
+    version did not write meant its default then, so the run is still the same run."""
+    return {**defaults, **(stored or {})}
+
+
 def config_differences(old: dict[str, Any], new: dict[str, Any], resumable: Iterable[str]) -> list[str]:
     """``"field: old there vs new now"`` for each field of ``new`` that differs and may not change on resume."""
     resumable = set(resumable)
