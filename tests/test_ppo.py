@@ -5,6 +5,8 @@ iteration is exactly one episode per world (``align_episodes``).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -416,3 +418,42 @@ def test_resume_files_are_never_unpickled(gru_ckpt, scenario_file, tmp_path):
     with pytest.raises(TrainingError, match=r"last.zip is the resume file of an older version.*not loaded"):
         finetune_ppo(gru_ckpt, old, _config(scenario_file, iterations=1), progress=False)
     assert not marker.exists()
+
+
+def test_weight_average_changes_the_saved_policy_not_the_run(gru_ckpt, scenario_file, tmp_path):
+    """``average_decay``: the rollouts are the plain run's; the saved actor is d·(start) + ... per iteration."""
+    def cfg(out_snap=0, **kw):
+        return _config(scenario_file, iterations=3, lr=1e-3, snapshot_every=out_snap, **kw)
+
+    plain = finetune_ppo(gru_ckpt, tmp_path / "plain", cfg(1), progress=False)
+    avg = finetune_ppo(gru_ckpt, tmp_path / "avg", cfg(0, average_decay=0.5), progress=False)
+    assert _untimed(read_curve_rows(avg.curve_path)) == _untimed(read_curve_rows(plain.curve_path))
+    start = load_policy(gru_ckpt)[0].state_dict()
+    iterates = [load_policy(tmp_path / "plain" / "snapshots" / f"iter_{i:04d}.ckpt")[0].state_dict() for i in (1, 2, 3)]
+    got = load_policy(avg.policy_path)[0].state_dict()
+    for k in start:  # three actor updates, each halfway towards the iterate
+        want = ((start[k] * 0.5 + iterates[0][k] * 0.5) * 0.5 + iterates[1][k] * 0.5) * 0.5 + iterates[2][k] * 0.5
+        torch.testing.assert_close(got[k], want, rtol=1e-5, atol=1e-6)
+    assert not all(torch.equal(got[k], iterates[2][k]) for k in got)
+
+
+def test_weight_average_skips_value_warmup_and_resumes(gru_ckpt, scenario_file, tmp_path):
+    def cfg(iterations):
+        return _config(scenario_file, iterations=iterations, lr=1e-3, value_warmup=1, average_decay=0.9)
+
+    ref = finetune_ppo(gru_ckpt, tmp_path / "ref", cfg(3), progress=False)
+    finetune_ppo(gru_ckpt, tmp_path / "a", cfg(1), progress=False)
+    # after the value-only warm-up the average is still the start
+    start = load_policy(gru_ckpt)[0].state_dict()
+    first = load_policy(tmp_path / "a" / "policy.ckpt")[0].state_dict()
+    assert all(torch.equal(first[k], start[k]) for k in start)
+    assert finetune_ppo(gru_ckpt, tmp_path / "a", cfg(3), progress=False).iterations_this_run == 2
+    want = load_policy(ref.policy_path)[0].state_dict()
+    got = load_policy(tmp_path / "a" / "policy.ckpt")[0].state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)  # resumed with its average, bit for bit
+
+    with pytest.raises(TrainingError, match="average_decay"):
+        PPOConfig(average_decay=1.0)
+    with pytest.raises(TrainingError, match="average_decay"):  # a plain run's folder has no average to resume
+        finetune_ppo(gru_ckpt, tmp_path / "ref", dataclasses.replace(cfg(3), average_decay=None, iterations=4),
+                     progress=False)

@@ -112,6 +112,12 @@ class PPOConfig:
         device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
         seed: seeds the model, the scenario noise and the env.
         snapshot_every: also save an End2Race checkpoint every this many iterations (0 = never).
+        average_decay: if set, the saved policy (``policy.ckpt`` and the snapshots) is a running
+            average of the actor's weights, which starts at the BC weights and moves after every
+            iteration that trains the actor: ``average = d·average + (1 − d)·actor``. The rollouts
+            still use the actor as trained. None = the actor as trained (SB3's and the paper's).
+            At the quick preset's budget the policy swings by several points from iteration to
+            iteration (docs/results.md, fourth round); an average of the last iterates damps that.
         torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
     """
 
@@ -149,6 +155,7 @@ class PPOConfig:
     seed: int = 0
     snapshot_every: int = 50
     torch_threads: int | None = None
+    average_decay: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "action_std", tuple(float(s) for s in self.action_std))
@@ -177,6 +184,9 @@ class PPOConfig:
             raise TrainingError(f"PPOConfig.action_std must be two positive numbers, got {self.action_std!r}")
         if self.critic not in ("shared", "separate"):
             raise TrainingError(f"PPOConfig.critic must be 'shared' or 'separate', got {self.critic!r}")
+        if self.average_decay is not None and not (isinstance(self.average_decay, float)
+                                                   and 0.0 < self.average_decay < 1.0):
+            raise TrainingError(f"PPOConfig.average_decay must be None or a float in (0, 1), got {self.average_decay!r}")
         if self.device != "auto" and not self.device.startswith(("cpu", "cuda")):
             raise TrainingError(f"PPOConfig.device must be 'auto', 'cpu' or 'cuda[:i]', got {self.device!r}")
 
@@ -407,14 +417,15 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     if resume is None:
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
-    done = _restore(model, env, resume, n_envs * config.n_steps, model_path) if resume is not None else 0
+    average = _start_average(model, config)
+    done = _restore(model, env, resume, n_envs * config.n_steps, model_path, average) if resume is not None else 0
     _finish_setup(model, folder.path, config.sequence_steps)
     rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
     start_done = done
-    done = _iterate(model, env, folder, config, bc_info, rows, done, progress)
+    done = _iterate(model, env, folder, config, bc_info, rows, done, progress, average)
 
     policy_path = folder.file("policy.ckpt")
-    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {})
+    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {}, average)
     return PPOResult(out_dir=folder.path, policy_path=policy_path, model_path=model_path,
                      curve_path=folder.file("curve.csv"), iterations=done, iterations_this_run=done - start_done,
                      timesteps=int(model.num_timesteps), last=rows[-1] if rows else {})
@@ -460,8 +471,25 @@ def _finish_setup(model, out: Path, sequence_steps: int | None) -> None:
     model.set_logger(_logger(out))
 
 
+def _start_average(model, config: PPOConfig):
+    """The running average of the actor (`PPOConfig.average_decay`), at its start weights; None if not kept."""
+    from f1tenth_h2h.policies.sb3_policy import network_from_policy
+
+    return network_from_policy(model.policy).requires_grad_(False) if config.average_decay is not None else None
+
+
+def _update_average(average, model, decay: float) -> None:
+    import torch
+
+    from f1tenth_h2h.policies.sb3_policy import network_from_policy
+
+    with torch.no_grad():
+        for mine, theirs in zip(average.parameters(), network_from_policy(model.policy).parameters()):
+            mine.lerp_(theirs, 1.0 - decay)
+
+
 def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-             rows: list[dict[str, float]], done: int, progress: bool) -> int:
+             rows: list[dict[str, float]], done: int, progress: bool, average=None) -> int:
     """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
     from tqdm.auto import tqdm
 
@@ -473,9 +501,12 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
     try:
         while done < config.iterations:
             done += 1
-            row = _iteration(model, env, config, stats, clock, callback, rows, done)
+            actor = _actor_trains(config, rows, done - 1)
+            row = _iteration(model, env, config, stats, clock, callback, actor, done)
             rows.append(row)
-            _log_iteration(model, env, folder, config, bc_info, rows, done)
+            if actor and average is not None:
+                _update_average(average, model, config.average_decay)
+            _log_iteration(model, env, folder, config, bc_info, rows, done, average)
             bar.update(1)
             bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
                             reward=f"{row['mean_episode_reward']:.2f}")
@@ -486,8 +517,9 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
 
 
 def _iteration(model, env, config: PPOConfig, stats: _IterationStats, clock: dict[str, float], callback,
-               rows: list[dict[str, float]], it: int) -> dict[str, float]:
-    """Iteration ``it``: one rollout of every world and one PPO update; returns its curve row."""
+               actor: bool, it: int) -> dict[str, float]:
+    """Iteration ``it``: one rollout of every world and one PPO update (of the actor too, if
+    ``actor``; else of the value head only); returns its curve row."""
     t0 = time.perf_counter()
     fresh = model._last_obs is None
     if config.align_episodes and not fresh and not np.all(model._last_episode_starts):
@@ -495,24 +527,24 @@ def _iteration(model, env, config: PPOConfig, stats: _IterationStats, clock: dic
         model._last_episode_starts = np.ones(env.num_envs, dtype=bool)
         fresh = True
     stats.begin(fresh=fresh)
-    _train_actor(model, _actor_trains(config, rows, it - 1), config.learn_std)
+    _train_actor(model, actor, config.learn_std)
     model.learn(env.num_envs * config.n_steps, callback=callback, reset_num_timesteps=False, log_interval=None,
                 progress_bar=False)
     return _row(it, model, stats, clock, t0, time.perf_counter())
 
 
 def _log_iteration(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-                   rows: list[dict[str, float]], done: int) -> None:
+                   rows: list[dict[str, float]], done: int, average=None) -> None:
     """Log the iteration's row, then save the curve, the resume state and (when due) a snapshot."""
     row = rows[-1]
     for k, v in row.items():
         model.logger.record(f"h2h/{k}", v)
     model.logger.dump(step=model.num_timesteps)
     write_curve(folder.file("curve.csv"), CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs it
-    _save_resume(folder.file(RESUME_FILE), model, env, config, done)
+    _save_resume(folder.file(RESUME_FILE), model, env, config, done, average)
     if config.snapshot_every and done % config.snapshot_every == 0:
         _save_actor(folder.file("snapshots") / f"iter_{done:04d}.ckpt", model, config, folder.identity, bc_info,
-                    done, row)
+                    done, row, average)
 
 
 def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) -> bool:
@@ -525,7 +557,7 @@ def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) ->
     return any(r["explained_variance"] >= config.warmup_until_ev for r in rows[:done])
 
 
-def _save_resume(path: Path, model, env, config: PPOConfig, iterations: int) -> Path:
+def _save_resume(path: Path, model, env, config: PPOConfig, iterations: int, average=None) -> Path:
     """Write what resuming needs as a plain ``torch.save`` dict of tensors, lists and numbers."""
     import torch
 
@@ -540,6 +572,7 @@ def _save_resume(path: Path, model, env, config: PPOConfig, iterations: int) -> 
         "lstm_states": [t.detach().cpu().clone() for t in (*states.pi, *states.vf)],
         "env": env.restart_state(),
         "rng": rng_states(),
+        "average": {k: v.detach().cpu().clone() for k, v in average.state_dict().items()} if average is not None else {},
     }
     buffer = io.BytesIO()
     torch.save(doc, buffer)
@@ -564,7 +597,7 @@ def _read_resume(path: Path, device: str) -> dict[str, Any]:
     return doc
 
 
-def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path) -> int:
+def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path, average=None) -> int:
     """Put the model, the env and the RNGs back where the run stood; returns the iterations done."""
     import torch
     from sb3_contrib.common.recurrent.type_aliases import RNNStates
@@ -575,6 +608,10 @@ def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path) -
     try:
         model.policy.load_state_dict(doc["policy"])
         model.policy.optimizer.load_state_dict(doc["optimizer"])
+        if average is not None:
+            if not doc.get("average"):
+                raise TrainingError(f"{path} holds no weight average, but average_decay is set")
+            average.load_state_dict(doc["average"])
     except (RuntimeError, ValueError, KeyError) as err:
         raise TrainingError(f"{path}: the stored policy does not fit this run's network: {err}") from err
     model.num_timesteps, model._n_updates, model._episode_num = (
@@ -614,12 +651,13 @@ def _row(it: int, model, stats: _IterationStats, clock: dict[str, float], t0: fl
 
 
 def _save_actor(path: Path, model, config: PPOConfig, run: dict[str, Any], bc_info: dict[str, Any],
-                iterations: int, row: dict[str, float]) -> Path:
-    """The actor as an End2Race checkpoint, so BC and PPO policies load the same way."""
+                iterations: int, row: dict[str, float], average=None) -> Path:
+    """The actor (or its running average) as an End2Race checkpoint, so BC and PPO policies load the same way."""
     from f1tenth_h2h.policies.checkpoint import save_policy
     from f1tenth_h2h.policies.sb3_policy import network_from_policy
 
-    return save_policy(path, network_from_policy(model.policy), info={
+    net = average if average is not None else network_from_policy(model.policy)
+    return save_policy(path, net, info={
         "stage": "ppo", "iterations": iterations, "timesteps": int(model.num_timesteps),
         "seed": config.seed, "ppo_config": config.to_dict(), "n_envs": run["n_envs"],
         "bc_checkpoint": run["bc_checkpoint"], "bc_sha256": run["bc_sha256"],
