@@ -27,7 +27,10 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 
-``eval`` also takes an agent name (``lattice``) with ``--kwargs`` for the teacher rows.
+    # 6. how the passes fail: lateral room when level with the other car, who closes it in a sideswipe
+    python recipes/ablation_study.py passes runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/passes.json
+
+``eval`` and ``passes`` also take an agent name (``lattice``) with ``--kwargs`` for the teacher rows.
 """
 from __future__ import annotations
 
@@ -48,7 +51,8 @@ def collect(args: argparse.Namespace) -> None:
     teacher = json.loads(args.teacher)
     collect_demonstrations(load_scenario_set(args.set), args.out, expert="lattice", workers=args.workers,
                            chunk_size=40, expert_kwargs=teacher or None,
-                           noise=ActionNoise() if args.dart else None, noise_repeats=args.dart, progress=True)
+                           noise=ActionNoise(**json.loads(args.noise)) if args.dart else None, noise_repeats=args.dart,
+                           progress=True)
     print(DemonstrationDataset(args.out).summary())
 
 
@@ -142,6 +146,42 @@ def evaluate_row(args: argparse.Namespace) -> None:
                           "breakdown": breakdown(res.records), "laps": laps})
 
 
+def passes(args: argparse.Namespace) -> None:
+    """How much lateral room the agent leaves in its passes, per grid cell, and who closes it in a sideswipe."""
+    from tqdm.auto import tqdm
+
+    from f1tenth_h2h.atomic import write_json
+    from f1tenth_h2h.evaluation.episode import run_episode
+    from f1tenth_h2h.evaluation.passes import pass_geometry, summarise_passes
+    from f1tenth_h2h.evaluation.tables import track_scenarios
+    from f1tenth_h2h.sim.simulator import SimConfig
+
+    kwargs = json.loads(args.kwargs)
+    agent, kwargs = ("learned", {"path": args.agent, **kwargs}) if Path(args.agent).suffix else (args.agent, kwargs)
+    grid, _ = track_scenarios(args.track, "grid")
+    dt = SimConfig().control_dt
+    cells = {}
+    for cell in args.cells:
+        line, alpha = cell.split(":")
+        scenarios = [sc for sc in grid if sc.r_opp == line and sc.alpha_opp == float(alpha)][::args.every]
+        if not scenarios:
+            raise SystemExit(f"passes: the {args.track} grid has no cell {cell!r} (LINE:ALPHA, e.g. center:0.8)")
+        rows = []
+        for sc in tqdm(scenarios, desc=cell, unit="episode"):
+            ep = run_episode(agent, sc, ego_kwargs=kwargs)
+            outcome = ep["outcome"].get("outcome")
+            rows.append({**pass_geometry(ep["track"], ep["ego"], ep["opponent"], dt, outcome == "collision"),
+                         "outcome": outcome, "scenario_id": sc.scenario_id})
+        cells[cell] = {"summary": summarise_passes(rows), "episodes": rows}
+        m = cells[cell]["summary"]
+        print(f"{cell}: {m['episodes']} episodes, level in {m['level']}, alongside collisions "
+              f"{m['alongside_collisions']}; separation when level {m['entry_separation']:.2f} m, least "
+              f"{m['min_separation']:.2f} m; in a sideswipe the ego closes at {m['ego_closing']:.2f} m/s, the "
+              f"opponent at {m['opponent_closing']:.2f} m/s")
+    write_json(args.out, {"agent": args.agent, "kwargs": kwargs, "track": args.track, "every": args.every,
+                          "cells": cells})
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -152,6 +192,7 @@ def main() -> None:
     c.add_argument("out")
     c.add_argument("--teacher", **teacher)
     c.add_argument("--dart", type=int, default=0, help="noise-injected repeats per scenario")
+    c.add_argument("--noise", default="{}", help="ActionNoise field overrides of the repeats, JSON (e.g. '{\"push\": 0.03}')")
     d = sub.add_parser("dagger", help="one DAgger round: the policy drives, the teacher labels and takes over")
     d.add_argument("out")
     d.add_argument("policy")
@@ -185,9 +226,17 @@ def main() -> None:
     e.add_argument("--out", required=True, help="row JSON")
     e.add_argument("--laps", nargs="*", default=list(PAPER_TRACKS))
     e.add_argument("--workers", type=int, default=2)
+    g = sub.add_parser("passes", help="lateral room in the passes, per grid cell (f1tenth_h2h.evaluation.passes)")
+    g.add_argument("--track", default="Austin")
+    g.add_argument("agent", help="a .ckpt or an agent name")
+    g.add_argument("--kwargs", default="{}", help="agent options, JSON")
+    g.add_argument("--out", required=True, help="JSON of every episode's pass geometry")
+    g.add_argument("--cells", nargs="+", default=["center:0.8", "left:0.8", "center:0.4"],
+                   help="LINE:ALPHA cells of the grid")
+    g.add_argument("--every", type=int, default=4, help="every Nth scenario of a cell (80 each)")
     args = p.parse_args()
     {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "select": select,
-     "eval": evaluate_row}[args.command](args)
+     "eval": evaluate_row, "passes": passes}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -318,3 +318,40 @@ def test_learner_driving_blend_ramps_each_hand_over(tmp_path):
     assert shares[:5] == [0.5, 1.0, 1.0, 0.5, 0.0]
     with pytest.raises(ValueError, match="blend"):
         demos.LearnerDriving(path, blend=-1)
+
+
+def test_push_steers_toward_a_near_car_beside_or_ahead_only():
+    """``ActionNoise.push``: a bias toward the other car while it is near and not behind; none otherwise."""
+    noise = demos.ActionNoise(steer_std=0.0, speed_std=0.0, push=0.03, push_distance=1.2)
+    ego = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 5.0, np.pi / 2]])
+    opp = np.array([[0.5, 0.4, 0.0],    # ahead, on the left: push left (+)
+                    [0.0, -0.5, 0.0],   # beside, on the right: push right (-)
+                    [-1.0, 0.3, 0.0],   # more than a car length behind: none
+                    [3.0, 0.0, 0.0],    # far ahead: none
+                    [5.4, 5.5, 0.0]])   # heading +y: the car is ahead and to the ego's right
+    perturb = noise.perturber(np.array([True, True, True, True, True]), 0.025, seed=0)
+    actions = np.tile([0.0, 5.0], (5, 1))
+    perturb(actions, {"pose": ego, "opponent_pose": opp})
+    np.testing.assert_allclose(actions[:, 0], [0.03, -0.03, 0.0, 0.0, -0.03])
+    off = noise.perturber(np.array([False] * 5), 0.025, seed=0)  # clean worlds are never pushed
+    actions = np.tile([0.0, 5.0], (5, 1))
+    off(actions, {"pose": ego, "opponent_pose": opp})
+    assert not actions[:, 0].any()
+    with pytest.raises(ValueError, match="opponent_pose"):
+        perturb(np.zeros((5, 2)), {"pose": ego})
+    with pytest.raises(ValueError, match="push"):
+        demos.ActionNoise(push=-0.1)
+    # the recorded settings of plain DART are what they were, so its collections keep their fingerprint
+    assert demos.ActionNoise().to_dict() == {"steer_std": 0.03, "speed_std": 0.3, "tau": 0.3}
+    assert noise.to_dict()["push"] == 0.03
+
+
+def test_pushed_repeats_are_recorded_with_their_settings(tmp_path):
+    """A collection with ``push`` runs end to end (the hook sees the other car) and says so in its config."""
+    plain = DemonstrationDataset(_collect(tmp_path / "plain", noise=demos.ActionNoise(), noise_repeats=1))
+    pushed = DemonstrationDataset(_collect(tmp_path / "push", noise=demos.ActionNoise(push=0.2, push_distance=50.0),
+                                           noise_repeats=1))
+    assert "push" not in plain.config["noise"] and pushed.config["noise"]["push"] == 0.2
+    a, b = plain.episode(4), pushed.episode(4)  # the same noise draws, plus the push
+    n = min(len(a["time"]), len(b["time"]))
+    assert np.abs(a["pose"][:n, :2] - b["pose"][:n, :2]).max() > 0.01

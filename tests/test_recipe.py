@@ -103,3 +103,20 @@ def test_ablation_select_scores_the_start_and_each_snapshot(tmp_path):
     missing = subprocess.run(cmd[:3] + [str(tmp_path / "nowhere"), str(start), "--out", str(out)],
                              capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert missing.returncode != 0 and "snapshots" in missing.stderr
+
+
+def test_ablation_passes_reports_the_pass_geometry_per_cell(tmp_path):
+    """`ablation_study.py passes` drives an agent over grid cells and writes each episode's pass geometry."""
+    out = tmp_path / "passes.json"
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "passes", "follow_the_gap", "--out", str(out),
+           "--track", "procedural:3", "--cells", "center:0.4", "left:0.8", "--every", "40"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    assert list(doc["cells"]) == ["center:0.4", "left:0.8"] and doc["track"] == "procedural:3"
+    for cell in doc["cells"].values():
+        assert cell["summary"]["episodes"] == len(cell["episodes"]) >= 1
+        assert {"entry_separation", "min_separation", "ego_closing", "outcome"} <= set(cell["episodes"][0])
+    bad = subprocess.run(cmd[:4] + ["--out", str(out), "--track", "procedural:3", "--cells", "middle:0.5"],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert bad.returncode != 0 and "no cell" in bad.stderr

@@ -16,7 +16,7 @@ import numpy as np
 from f1tenth_h2h.agents import make_agent
 from f1tenth_h2h.agents.base import DEFAULT_STEP_TIMEOUT, act_batch, agent_name, check_step_timeout, validate_action
 from f1tenth_h2h.agents.context import agent_context
-from f1tenth_h2h.envs.core import EGO, HeadToHeadWorlds
+from f1tenth_h2h.envs.core import EGO, OPPONENT, HeadToHeadWorlds
 from f1tenth_h2h.envs.opponents import OpponentPool, warn_unhonoured
 from f1tenth_h2h.envs.outcomes import episode_outcome
 from f1tenth_h2h.errors import F1TenthH2HError, ScenarioError, WorkerError
@@ -111,7 +111,8 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
     ``perturb(ego_actions, ego_obs)``, if given, then changes the ``(K, 2)`` ego actions in
     place before they are simulated: what ``on_step`` saw stays the label, what ``perturb``
     made is what the car does (noise-injected demonstrations, DART; a learner driving
-    with the expert taking over, DAgger).
+    with the expert taking over, DAgger). Its ``ego_obs`` also holds the other car's
+    ``opponent_pose`` ``(K, 3)`` when the view has poses.
     ``opponent`` / ``opponent_kwargs`` replace the scenarios' opponent (`OpponentPool`).
     """
     cfg = sim_config or SimConfig()
@@ -132,7 +133,7 @@ def run_chunk(ego: Any, scenarios: Sequence, sim_config=None, ego_kwargs: dict |
             on_step(obs, actions, ~done)
         if perturb is not None:
             ego_now = actions[:, EGO].copy()
-            perturb(ego_now, ego_obs)
+            perturb(ego_now, {**ego_obs, "opponent_pose": obs["pose"][:, OPPONENT]} if "pose" in obs else ego_obs)
             actions[:, EGO] = np.where(done[:, None], 0.0, ego_now)
 
     while not done.all():

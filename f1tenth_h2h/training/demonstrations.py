@@ -53,14 +53,23 @@ class ActionNoise:
         steer_std: stationary std of the steering noise, rad.
         speed_std: stationary std of the speed-command noise, m/s.
         tau: correlation time, s.
+        push: a steering bias, rad, toward the other car while its centre is within
+            ``push_distance`` metres and its centre less than a car length behind the
+            ego's (0 = none). A student
+            passes with about two thirds of its teacher's lateral room and drifts into the
+            other car; a push makes demonstrations of exactly that, with the teacher's
+            correction as the label.
+        push_distance: m, see ``push``.
     """
 
     steer_std: float = 0.03
     speed_std: float = 0.3
     tau: float = 0.3
+    push: float = 0.0
+    push_distance: float = 1.2
 
     def __post_init__(self) -> None:
-        for name in ("steer_std", "speed_std", "tau"):
+        for name in ("steer_std", "speed_std", "tau", "push", "push_distance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"ActionNoise.{name} must be a finite number >= 0, got {v!r}")
@@ -80,10 +89,32 @@ class ActionNoise:
         def perturb(actions: np.ndarray, obs: dict | None = None) -> None:
             state[:] += -theta * state + std * math.sqrt(2.0 * theta) * rng.standard_normal(state.shape)
             actions += np.where(mask, state, 0.0)
+            if self.push:
+                actions[:, 0] += np.where(mask[:, 0], self._push_toward_opponent(obs), 0.0)
             np.clip(actions[:, 0], -STEER_LIMIT, STEER_LIMIT, out=actions[:, 0])
             np.clip(actions[:, 1], max(SPEED_MIN, 0.0), SPEED_MAX, out=actions[:, 1])
 
         return perturb
+
+    def _push_toward_opponent(self, obs: dict | None) -> np.ndarray:
+        """``(K,)`` steering bias: ``±push`` toward a near car beside or ahead, else 0."""
+        from f1tenth_h2h.envs.outcomes import CAR_LENGTH
+
+        if obs is None or "opponent_pose" not in obs:
+            raise ValueError("ActionNoise.push needs the ego's pose and the opponent_pose in the observation")
+        ego, opp = np.asarray(obs["pose"], np.float64), np.asarray(obs["opponent_pose"], np.float64)
+        dx, dy = opp[:, 0] - ego[:, 0], opp[:, 1] - ego[:, 1]
+        cos, sin = np.cos(ego[:, 2]), np.sin(ego[:, 2])
+        ahead, left = cos * dx + sin * dy, -sin * dx + cos * dy  # the other car in the ego's frame
+        near = (np.hypot(dx, dy) < self.push_distance) & (ahead > -CAR_LENGTH)
+        return np.where(near, self.push * np.sign(left), 0.0)
+
+    def to_dict(self) -> dict[str, float]:
+        """The recorded settings; the push's only when it is on, so plain DART keeps its fingerprint."""
+        d = dataclasses.asdict(self)
+        if not self.push:
+            d.pop("push"), d.pop("push_distance")
+        return d
 
 
 @dataclass(frozen=True)
@@ -383,7 +414,8 @@ def _collection_config(scenarios, expert: Any, expert_kwargs: dict | None, cfg, 
         "scenario_set": getattr(scenarios, "name", None), "scenario_set_version": getattr(scenarios, "version", None),
     }
     if noise_repeats:  # absent otherwise, so clean collections keep their fingerprint
-        config.update(noise={"kind": type(noise).__name__, **dataclasses.asdict(noise)}, noise_repeats=noise_repeats)
+        settings = noise.to_dict() if isinstance(noise, ActionNoise) else dataclasses.asdict(noise)
+        config.update(noise={"kind": type(noise).__name__, **settings}, noise_repeats=noise_repeats)
         if isinstance(noise, LearnerDriving):
             config["noise"]["policy_sha256"] = sha256_file(noise.policy)
     if not clean:
