@@ -130,9 +130,10 @@ from the same BC + DAgger start: 76.8 / 74.7 % and faster laps on all four track
 58.5 % and slower laps at the paper's (0.05, 0.5); see docs/results.md)."""
 
 QUICK_BC = BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=32, chunk_steps=80, burn_in=40,
-                    checkpoint_every=1)
+                    checkpoint_every=1, ema_decay=0.998)
 """BC of our quick preset: truncated-BPTT windows (measured on the full Austin grid: 78.1 / 75.1 % after
-20 epochs in 482 s, against 76.7 / 71.5 % for 12 whole-episode epochs in 450-510 s; docs/results.md)."""
+20 epochs in 482 s, against 76.7 / 71.5 % for 12 whole-episode epochs in 450-510 s) and a running
+average of the weights (three seeds at 76.5-77.6 % safety, against 71.5-78.1 % without; docs/results.md)."""
 
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
@@ -154,7 +155,8 @@ PRESETS: dict[str, Preset] = {
         # and side_bias (a learnable pass side); one noise-injected (DART) repeat of every demonstration
         expert_kwargs=QUICK_TEACHER, demo_noise=ActionNoise(), demo_noise_repeats=1,
         # BC on 80-step windows with a 40-step burn-in, 32 a batch (the samples of 8 whole episodes):
-        # 1.9x the samples/s, so 20 epochs take the time 12 whole-episode epochs took (docs/results.md)
+        # 1.9x the samples/s, so 20 epochs take the time 12 whole-episode epochs took; what is
+        # validated and saved is a running average of the weights (docs/results.md)
         bc=QUICK_BC,
         # one DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
         dagger_rounds=1, dagger_bc=dataclasses.replace(QUICK_BC, epochs=8, lr=3e-4),
@@ -165,11 +167,13 @@ PRESETS: dict[str, Preset] = {
         # exploration std 0.015 rad / 0.2 m/s: at the paper's 0.05 / 0.5 the noisy rollouts crash
         # 20 points more often than the policy itself, and PPO learns to slow down (docs/results.md);
         # the update on 80-step sequences from the stored states: 2.2x the samples/s; on the policy
-        # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1)
+        # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1);
+        # the saved policy is a running average of the iterates (decay 0.7 an iteration): the same
+        # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
-                      snapshot_every=0),
+                      snapshot_every=0, average_decay=0.7),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
                            shuffle_scenarios=True, variant="lstm", snapshot_every=0),
