@@ -177,7 +177,7 @@ def passes(args: argparse.Namespace) -> None:
         print(f"{cell}: {m['episodes']} episodes, level in {m['level']}, alongside collisions "
               f"{m['alongside_collisions']}; separation when level {m['entry_separation']:.2f} m, least "
               f"{m['min_separation']:.2f} m; in a sideswipe the ego closes at {m['ego_closing']:.2f} m/s, the "
-              f"opponent at {m['opponent_closing']:.2f} m/s")
+              f"opponent at {m['opponent_closing']:.2f} m/s; the ego already ahead in {m['ego_ahead']}")
     write_json(args.out, {"agent": args.agent, "kwargs": kwargs, "track": args.track, "every": args.every,
                           "cells": cells})
 

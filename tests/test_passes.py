@@ -42,6 +42,7 @@ def test_a_sideswipe_names_the_car_that_moved(track):
     assert g["min_separation"] == pytest.approx(0.7 - 1.2 * 0.5, abs=0.02)
     assert g["ego_closing"] == pytest.approx(1.2, rel=0.05)  # toward the opponent, on its left
     assert g["opponent_closing"] == pytest.approx(0.0, abs=0.02)
+    assert g["gap"] == pytest.approx(-CAR_LENGTH / 2, abs=0.02)  # still behind by half a car
     # the mirror image: the opponent drifts right onto a still ego
     g = pass_geometry(track, _traj(track, s_ego, -0.3), _traj(track, s_opp, 0.3 - 0.8 * np.maximum(0, t - 2.0)),
                       DT, collided=True)
@@ -55,7 +56,7 @@ def test_cars_never_level_and_bad_input(track):
     summary = summarise_passes([{**g, "outcome": "collision"}, {**g, "level": True, "entry_separation": 0.5,
                                                                  "outcome": "overtake"}])
     assert summary["episodes"] == 2 and summary["level"] == 1 and summary["alongside_collisions"] == 0
-    assert summary["entry_separation"] == 0.5 and np.isnan(summary["ego_closing"])
+    assert summary["entry_separation"] == 0.5 and np.isnan(summary["ego_closing"]) and summary["ego_ahead"] == 0
     with pytest.raises(ValueError, match="trajectories"):
         pass_geometry(track, np.zeros((5, 2)), np.zeros((4, 2)), DT)
     with pytest.raises(ValueError, match="dt"):

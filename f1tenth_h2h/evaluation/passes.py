@@ -26,7 +26,8 @@ def pass_geometry(track, ego: np.ndarray, opponent: np.ndarray, dt: float, colli
     ``min_separation`` (m, |d_ego − d_opp| when they first came level and its minimum while
     level; NaN if never); with ``collided`` and the cars level at the end, ``ego_closing``
     and ``opponent_closing`` (m/s, each car's mean lateral speed toward the other over the
-    last `CLOSING_WINDOW` seconds; positive = toward), else NaN.
+    last `CLOSING_WINDOW` seconds; positive = toward) and ``gap`` (m along the track at
+    the end, positive = the ego ahead), else NaN.
     """
     ego, opponent = np.asarray(ego, dtype=float), np.asarray(opponent, dtype=float)
     if ego.ndim != 2 or ego.shape[1] < 2 or ego.shape[:1] != opponent.shape[:1] or opponent.shape[1] < 2:
@@ -42,7 +43,7 @@ def pass_geometry(track, ego: np.ndarray, opponent: np.ndarray, dt: float, colli
     sep = np.abs(d_ego - d_opp)
     out: dict[str, Any] = {"level": bool(level.any()), "entry_separation": float("nan"),
                            "min_separation": float("nan"), "ego_closing": float("nan"),
-                           "opponent_closing": float("nan")}
+                           "opponent_closing": float("nan"), "gap": float("nan")}
     if level.any():
         out["entry_separation"] = float(sep[np.argmax(level)])
         out["min_separation"] = float(sep[level].min())
@@ -51,6 +52,7 @@ def pass_geometry(track, ego: np.ndarray, opponent: np.ndarray, dt: float, colli
         toward = np.sign(d_opp[-1] - d_ego[-1])  # the ego moving this way closes the gap
         out["ego_closing"] = float(toward * (d_ego[-1] - d_ego[-1 - k]) / (k * dt))
         out["opponent_closing"] = float(-toward * (d_opp[-1] - d_opp[-1 - k]) / (k * dt))
+        out["gap"] = float(gap[-1])
     return out
 
 
@@ -63,4 +65,5 @@ def summarise_passes(rows: list[dict[str, Any]]) -> dict[str, float]:
     sideswipes = [r for r in rows if r["outcome"] == "collision" and np.isfinite(r["ego_closing"])]
     return {"episodes": len(rows), "level": sum(r["level"] for r in rows), "alongside_collisions": len(sideswipes),
             "entry_separation": mean("entry_separation"), "min_separation": mean("min_separation"),
-            "ego_closing": mean("ego_closing"), "opponent_closing": mean("opponent_closing")}
+            "ego_closing": mean("ego_closing"), "opponent_closing": mean("opponent_closing"),
+            "ego_ahead": sum(r["gap"] > 0 for r in sideswipes)}
