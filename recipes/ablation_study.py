@@ -117,6 +117,14 @@ def select(args: argparse.Namespace) -> None:
                           "scores": scores, "best": best})
 
 
+def _agent_spec(agent: str, kwargs_json: str):
+    """The agent a row names: a ``.ckpt`` path (a learned policy) or an agent name, with ``--kwargs``."""
+    from f1tenth_h2h.evaluation.report import AgentSpec
+
+    kwargs = json.loads(kwargs_json)
+    return AgentSpec.coerce(("learned", {"path": agent, **kwargs}) if Path(agent).suffix else (agent, kwargs))
+
+
 def evaluate_row(args: argparse.Namespace) -> None:
     from f1tenth_h2h.atomic import write_json
     from f1tenth_h2h.evaluation.breakdown import breakdown, breakdown_markdown
@@ -124,11 +132,7 @@ def evaluate_row(args: argparse.Namespace) -> None:
     from f1tenth_h2h.evaluation.tables import track_scenarios
     from f1tenth_h2h.evaluation.timed_trial import timed_trial
 
-    from f1tenth_h2h.evaluation.report import AgentSpec
-
-    kwargs = json.loads(args.kwargs)
-    spec = AgentSpec.coerce(("learned", {"path": args.agent, **kwargs}) if Path(args.agent).suffix
-                            else (args.agent, kwargs))
+    spec = _agent_spec(args.agent, args.kwargs)
     grid, _ = track_scenarios("Austin", "grid")
     t0 = time.time()
     res = evaluate(spec, grid, workers=args.workers, progress=True)
@@ -142,7 +146,7 @@ def evaluate_row(args: argparse.Namespace) -> None:
                        "mean_speed": float(r["mean_speed"])}
         print(f"lap {track}: " + (f"{r['lap_time']:.1f} s" if r["completed"] else "crash")
               + f", {r['mean_speed']:.2f} m/s")
-    write_json(args.out, {"agent": args.agent, "kwargs": kwargs, "summary": res.summary,
+    write_json(args.out, {"agent": args.agent, "kwargs": json.loads(args.kwargs), "summary": res.summary,
                           "breakdown": breakdown(res.records), "laps": laps})
 
 
@@ -151,24 +155,25 @@ def passes(args: argparse.Namespace) -> None:
     from tqdm.auto import tqdm
 
     from f1tenth_h2h.atomic import write_json
+    from f1tenth_h2h.errors import ScenarioError
     from f1tenth_h2h.evaluation.episode import run_episode
     from f1tenth_h2h.evaluation.passes import pass_geometry, summarise_passes
     from f1tenth_h2h.evaluation.tables import track_scenarios
     from f1tenth_h2h.sim.simulator import SimConfig
 
-    kwargs = json.loads(args.kwargs)
-    agent, kwargs = ("learned", {"path": args.agent, **kwargs}) if Path(args.agent).suffix else (args.agent, kwargs)
+    spec = _agent_spec(args.agent, args.kwargs)
     grid, _ = track_scenarios(args.track, "grid")
     dt = SimConfig().control_dt
     cells = {}
     for cell in args.cells:
         line, alpha = cell.split(":")
-        scenarios = [sc for sc in grid if sc.r_opp == line and sc.alpha_opp == float(alpha)][::args.every]
-        if not scenarios:
+        try:
+            scenarios = list(grid.filter(r_opp=line, alpha_opp=float(alpha)))[::args.every]
+        except ScenarioError:  # the filter selects nothing
             raise SystemExit(f"passes: the {args.track} grid has no cell {cell!r} (LINE:ALPHA, e.g. center:0.8)")
         rows = []
         for sc in tqdm(scenarios, desc=cell, unit="episode"):
-            ep = run_episode(agent, sc, ego_kwargs=kwargs)
+            ep = run_episode(spec.agent, sc, ego_kwargs=spec.kwargs)
             outcome = ep["outcome"].get("outcome")
             rows.append({**pass_geometry(ep["track"], ep["ego"], ep["opponent"], dt, outcome == "collision"),
                          "outcome": outcome, "scenario_id": sc.scenario_id})
@@ -178,8 +183,8 @@ def passes(args: argparse.Namespace) -> None:
               f"{m['alongside_collisions']}; separation when level {m['entry_separation']:.2f} m, least "
               f"{m['min_separation']:.2f} m; in a sideswipe the ego closes at {m['ego_closing']:.2f} m/s, the "
               f"opponent at {m['opponent_closing']:.2f} m/s; the ego already ahead in {m['ego_ahead']}")
-    write_json(args.out, {"agent": args.agent, "kwargs": kwargs, "track": args.track, "every": args.every,
-                          "cells": cells})
+    write_json(args.out, {"agent": args.agent, "kwargs": dict(spec.kwargs), "track": args.track,
+                          "every": args.every, "cells": cells})
 
 
 def main() -> None:

@@ -35,10 +35,10 @@ def pass_geometry(track, ego: np.ndarray, opponent: np.ndarray, dt: float, colli
                          f"{opponent.shape}")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-    curve, length = track.centerline, track.length
+    curve = track.centerline
     s_ego, d_ego = curve.project(ego[:, :2])
     s_opp, d_opp = curve.project(opponent[:, :2])
-    gap = (s_ego - s_opp + length / 2) % length - length / 2
+    gap = curve.progress(s_opp, s_ego)  # positive: the ego ahead
     level = np.abs(gap) < CAR_LENGTH
     sep = np.abs(d_ego - d_opp)
     out: dict[str, Any] = {"level": bool(level.any()), "entry_separation": float("nan"),

@@ -232,6 +232,16 @@ def network_from_policy(policy: End2RacePolicy) -> End2RaceNet:
     return net.eval()
 
 
+def blend_policy_into(net: End2RaceNet, policy: End2RacePolicy, weight: float) -> End2RaceNet:
+    """Move ``net``'s weights ``weight`` of the way toward the policy actor's, in place: one step
+    of a running average of PPO's iterates (`PPOConfig.average_decay`)."""
+    with th.no_grad():
+        for policy_part, net_part in _pairs(policy, net):
+            for averaged, current in zip(net_part.parameters(), policy_part.parameters()):
+                averaged.lerp_(current.detach().to(averaged.device), weight)
+    return net
+
+
 def recurrent_ppo_from_network(net: End2RaceNet, env: Any, critic: str = "shared",
                                action_std: tuple[float, float] = DEFAULT_ACTION_STD, **ppo_kwargs: Any):
     """A ``RecurrentPPO`` on ``env`` whose actor starts as ``net`` (fresh value head)."""

@@ -478,20 +478,12 @@ def _start_average(model, config: PPOConfig):
     return network_from_policy(model.policy).requires_grad_(False) if config.average_decay is not None else None
 
 
-def _update_average(average, model, decay: float) -> None:
-    import torch
-
-    from f1tenth_h2h.policies.sb3_policy import network_from_policy
-
-    with torch.no_grad():
-        for mine, theirs in zip(average.parameters(), network_from_policy(model.policy).parameters()):
-            mine.lerp_(theirs, 1.0 - decay)
-
-
 def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
              rows: list[dict[str, float]], done: int, progress: bool, average=None) -> int:
     """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
     from tqdm.auto import tqdm
+
+    from f1tenth_h2h.policies.sb3_policy import blend_policy_into
 
     stats = _IterationStats(env.num_envs, config.align_episodes)
     clock: dict[str, float] = {}
@@ -505,7 +497,7 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
             row = _iteration(model, env, config, stats, clock, callback, actor, done)
             rows.append(row)
             if actor and average is not None:
-                _update_average(average, model, config.average_decay)
+                blend_policy_into(average, model.policy, 1.0 - config.average_decay)
             _log_iteration(model, env, folder, config, bc_info, rows, done, average)
             bar.update(1)
             bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
