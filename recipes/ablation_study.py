@@ -197,7 +197,8 @@ def main() -> None:
     c.add_argument("out")
     c.add_argument("--teacher", **teacher)
     c.add_argument("--dart", type=int, default=0, help="noise-injected repeats per scenario")
-    c.add_argument("--noise", default="{}", help="ActionNoise field overrides of the repeats, JSON (e.g. '{\"push\": 0.03}')")
+    c.add_argument("--noise", default="{}",
+                   help="ActionNoise field overrides of the repeats, JSON (e.g. '{\"push\": 0.03}')")
     d = sub.add_parser("dagger", help="one DAgger round: the policy drives, the teacher labels and takes over")
     d.add_argument("out")
     d.add_argument("policy")

@@ -186,7 +186,8 @@ class PPOConfig:
             raise TrainingError(f"PPOConfig.critic must be 'shared' or 'separate', got {self.critic!r}")
         if self.average_decay is not None and not (isinstance(self.average_decay, float)
                                                    and 0.0 < self.average_decay < 1.0):
-            raise TrainingError(f"PPOConfig.average_decay must be None or a float in (0, 1), got {self.average_decay!r}")
+            raise TrainingError("PPOConfig.average_decay must be None or a float in (0, 1), "
+                                f"got {self.average_decay!r}")
         if self.device != "auto" and not self.device.startswith(("cpu", "cuda")):
             raise TrainingError(f"PPOConfig.device must be 'auto', 'cpu' or 'cuda[:i]', got {self.device!r}")
 
@@ -564,7 +565,8 @@ def _save_resume(path: Path, model, env, config: PPOConfig, iterations: int, ave
         "lstm_states": [t.detach().cpu().clone() for t in (*states.pi, *states.vf)],
         "env": env.restart_state(),
         "rng": rng_states(),
-        "average": {k: v.detach().cpu().clone() for k, v in average.state_dict().items()} if average is not None else {},
+        "average": ({k: v.detach().cpu().clone() for k, v in average.state_dict().items()}
+                    if average is not None else {}),
     }
     buffer = io.BytesIO()
     torch.save(doc, buffer)
