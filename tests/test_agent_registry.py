@@ -79,6 +79,7 @@ def test_check_agent_accepts_the_lattice_planner(circle):
     check_agent("lattice", n_steps=10, reference=circle)
     track = load_track("procedural:0")
     check_agent("lattice", n_steps=10, track=track, keep_pace=0.7, side_bias=0.01)
+    check_agent("lattice", n_steps=10, track=track, clearance=0.4, car_clearance=0.6)
 
 
 def test_check_agent_accepts_learned_agents():

@@ -11,6 +11,7 @@ from f1tenth_h2h.agents.checks import synthetic_scan
 from f1tenth_h2h.agents.lattice import DEFAULT_OFFSETS, DEFAULT_SPEED_SCALES, LatticePlanner, lattice_cost
 from f1tenth_h2h.errors import AgentError
 from f1tenth_h2h.track.geometry import ClosedCurve
+from f1tenth_h2h.track.occupancy import rasterise_corridor
 from f1tenth_h2h.track.reference import ReferenceLine, lap_time, speed_profile
 
 X0 = 40.0  # the car starts mid-way along the stadium's 100 m straight (y = 0, heading +x)
@@ -32,6 +33,16 @@ def stadium() -> ReferenceLine:
     curve = ClosedCurve(pts)
     v = speed_profile(curve.curvature, curve.ds)
     return ReferenceLine("center", 0.5, curve, v, lap_time(v, curve.ds))
+
+
+@pytest.fixture(scope="module")
+def stadium_track(stadium):
+    """The stadium as a Track whose map has walls 1.1 m either side of the line, as ``WALLS``."""
+    from f1tenth_h2h.track.track import Track
+
+    curve = stadium.curve
+    half = np.full(len(curve.s), 1.1)
+    return Track("stadium", curve, half, half, rasterise_corridor(curve, 1.1, 1.1, resolution=0.05))
 
 
 def _obs(scan: np.ndarray, speed: float, pose=(X0, 0.0, 0.0)) -> dict:
@@ -220,3 +231,52 @@ def test_replan_gap_restarts_the_plan_from_where_the_car_is(stadium):
     assert abs(plan_start[0.25][1]) < abs(plan_start[0.8][1])  # a gentler turn back
     with pytest.raises(AgentError, match="replan_gap"):
         LatticePlanner(reference=stadium, replan_gap=0.0)
+
+
+def test_car_clearance_applies_to_returns_off_the_walls_only(stadium, stadium_track):
+    """A return in the free track is another car: with ``car_clearance=1.0`` the full-speed centre
+    candidate's last point, 0.25 m from a return 4.75 m ahead, costs 5·(1 − 0.25/1)² instead of
+    5·(1 − 0.25/0.5)²; the walls keep ``clearance``."""
+    scan = np.full(1440, 10.0)
+    scan[720] = 4.75
+    paper = LatticePlanner(reference=stadium, track=stadium_track)
+    paper.act(_obs(scan, 7.5))
+    assert paper.last_plan["clear_term"][0, ZERO, FULL] == pytest.approx(1.25, abs=1e-6)
+    wide = LatticePlanner(reference=stadium, track=stadium_track, car_clearance=1.0)
+    wide.act(_obs(scan, 7.5))
+    assert wide.last_plan["clear_term"][0, ZERO, FULL] == pytest.approx(5 * 0.75 ** 2, abs=1e-6)
+    # the ego 0.75 m left of the line: the candidate that stays there runs 0.35 m from the wall,
+    # which costs 5·(1 − 0.35/0.5)² = 0.45 with the paper's clearance, car clearance or not
+    pose = np.array([X0, 0.75, 0.0])
+    walls = synthetic_scan(WALLS, pose, 1440)
+    costs = []
+    for kwargs in ({}, {"car_clearance": 1.0}, {"clearance": 0.3, "car_clearance": 1.0}):
+        agent = LatticePlanner(reference=stadium, track=stadium_track, **kwargs)
+        agent.act(_obs(walls, 7.5, pose=pose))
+        costs.append(agent.last_plan["clear_term"][0, -1, FULL])
+    assert costs[0] == pytest.approx(0.45, abs=5e-3) and costs[1] == costs[0]
+    assert costs[2] == 0.0
+
+
+def test_car_clearance_keeps_more_room_in_a_pass(stadium, stadium_track):
+    """The ego 0.6 m left of a car alongside on the line (0.445 m between them): the paper's
+    clearance holds that line, a car clearance of 0.6 m (the walls at 0.4) moves out to 0.75 m."""
+    pose = np.array([X0, 0.6, 0.0])
+    scan = synthetic_scan(np.concatenate([WALLS, _box(X0 - 0.3, 0.0)]), pose, 1440)
+    offsets = []
+    for kwargs in ({}, {"clearance": 0.4, "car_clearance": 0.6}):
+        agent = LatticePlanner(reference=stadium, track=stadium_track, keep_pace=0.7, side_bias=0.05, **kwargs)
+        agent.act(_obs(scan, 6.0, pose=pose))
+        offsets.append(agent.last_plan["offset"][0])
+    assert offsets == [0.6, 0.75]
+
+
+def test_car_clearance_checks_its_arguments(stadium, stadium_track):
+    with pytest.raises(AgentError, match="needs a track"):
+        LatticePlanner(reference=stadium, car_clearance=0.6)
+    with pytest.raises(AgentError, match="car_clearance"):
+        LatticePlanner(reference=stadium, track=stadium_track, car_clearance=-1.0)
+    with pytest.raises(AgentError, match="clearance"):
+        LatticePlanner(reference=stadium, clearance=0.0)
+    with pytest.raises(AgentError, match="wall_tolerance"):
+        LatticePlanner(reference=stadium, track=stadium_track, car_clearance=0.6, wall_tolerance=float("nan"))

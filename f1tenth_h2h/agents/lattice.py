@@ -64,6 +64,9 @@ opponent model or extra rule is added.
   near-ties (a centred car ahead on a straight) are passed on the left every time. The
   paper's expert breaks them by rounding noise, a coin flip a student cannot learn and
   averages into a timid middle.
+* ``car_clearance``: the clearance for returns off the map's walls (another car), with
+  the walls kept at the paper's ``d_c``. The student copies the pass with some lateral
+  error; a teacher with more room from the car leaves room for it.
 """
 from __future__ import annotations
 
@@ -156,6 +159,10 @@ class PlannerParams(NamedTuple):
     """Cost per metre of offset to the right of the line."""
     keep_pace: float
     """``ρ``: clearance also taken as if what the car sees kept this share of its speed."""
+    car_clearance: float
+    """Clearance for returns off the map's walls (another car), m; 0 = ``d_c`` for every return."""
+    wall_tolerance: float
+    """A return within this distance of the map's walls is a wall, m."""
 
 
 def lattice_cost(speeds: np.ndarray, clearances: np.ndarray, *, v_max: float = PAPER_V_MAX,
@@ -227,8 +234,13 @@ def _path_curvature(kr, d, dp, dpp):
 
 
 @njit(cache=True)
-def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
-    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car."""
+def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g, want, walls, res, mx, my, tol):
+    """World points of the returns within ``reach``, counting-sorted into a ``g × g`` grid around the car.
+
+    ``want`` 0 keeps every return; 1 only those within ``tol`` of the map's walls (``walls``:
+    distance to the nearest wall per map cell, ``res`` m a cell, bottom-left corner at
+    ``(mx, my)``); 2 only those farther off the walls, i.e. another car.
+    """
     n = scan.shape[0]
     cy_ = math.cos(yaw)
     sy_ = math.sin(yaw)
@@ -237,6 +249,7 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
     pc = np.empty(n, np.int64)
     m = 0
     half = 0.5 * g * cell
+    rows, cols = walls.shape
     for b in range(n):
         r = scan[b]
         if not (r < rmax) or r > reach:
@@ -249,6 +262,12 @@ def _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, rmax, reach, cell, g):
         iy = int(math.floor((ly + half) / cell))
         if ix < 0 or iy < 0 or ix >= g or iy >= g:
             continue
+        if want > 0:
+            fc = math.floor((x + lx - mx) / res)
+            fr = math.floor((y + ly - my) / res)
+            off_wall = 0.0 <= fr < rows and 0.0 <= fc < cols and walls[int(fr), int(fc)] > tol
+            if off_wall != (want == 2):
+                continue
         px[m] = x + lx
         py[m] = y + ly
         pc[m] = iy * g + ix
@@ -292,7 +311,7 @@ def _clearance2(qx, qy, x, y, ox, oy, start, cell, g, best):
 
 @njit(cache=True)
 def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, prev, scan, cos_a, sin_a,
-          n_points, speed_term, clear_term, feasible):
+          walls, wall_res, wall_x, wall_y, n_points, speed_term, clear_term, feasible):
     """Plan one car: fill the ``(O, S)`` cost terms and feasibility; return the action and choice."""
     n_off = offsets.shape[0]
     n_sc = scales.shape[0]
@@ -317,11 +336,24 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
     lat_len = min(max(p.lateral_time * v0, p.lateral_min), p.lateral_max)
     big_d1 = dp0 * lat_len
     big_d2 = dpp0 * lat_len * lat_len
-    # obstacles: every point any candidate reaches lies within `reach - d_c` of the car
+    # obstacles: every point any candidate reaches lies within `reach - clearance` of the car;
+    # with a car clearance the returns off the map's walls are binned apart, on cells of their own
+    car_c = p.car_clearance
+    split = car_c > 0.0
     vtop = max(v0, p.speed_cap)
-    reach = vtop * dt * n_points + 2.0 + d_c
+    reach = vtop * dt * n_points + 2.0 + max(d_c, car_c)
     g = int(math.ceil(2.0 * reach / d_c)) + 2
-    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p.range_max, reach, d_c, g)
+    ox, oy, start = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p.range_max, reach, d_c, g, 1 if split else 0,
+                                   walls, wall_res, wall_x, wall_y, p.wall_tolerance)
+    if split:
+        gc = int(math.ceil(2.0 * reach / car_c)) + 2
+        cx, cy, cstart = _bin_obstacles(scan, cos_a, sin_a, x, y, yaw, p.range_max, reach, car_c, gc, 2,
+                                        walls, wall_res, wall_x, wall_y, p.wall_tolerance)
+    else:
+        gc = 1
+        cx = np.empty(0)
+        cy = np.empty(0)
+        cstart = np.zeros(2, np.int64)
     # geometric checks per offset along the transition
     geo_ok = np.ones(n_off, np.bool_)
     for j in range(n_off):
@@ -344,6 +376,7 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
             sd = 0.0
             acc = 0.0
             dmin2 = d_c * d_c
+            cmin2 = car_c * car_c
             ok = geo_ok[j]
             row = row0
             d = d0
@@ -360,17 +393,23 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
                 qx = row[_X] + row[_NX] * d
                 qy = row[_Y] + row[_NY] * d
                 dmin2 = min(dmin2, _clearance2(qx, qy, x, y, ox, oy, start, d_c, g, dmin2))
+                if split:
+                    cmin2 = min(cmin2, _clearance2(qx, qy, x, y, cx, cy, cstart, car_c, gc, cmin2))
                 if pace > 0.0:  # the same lateral move if what is beside the car kept `pace` of its speed
                     rp = _row(table, ds, s0 + (1.0 - pace) * sd)
-                    dmin2 = min(dmin2, _clearance2(rp[_X] + rp[_NX] * d, rp[_Y] + rp[_NY] * d, x, y, ox, oy, start,
-                                                   d_c, g, dmin2))
+                    px_ = rp[_X] + rp[_NX] * d
+                    py_ = rp[_Y] + rp[_NY] * d
+                    dmin2 = min(dmin2, _clearance2(px_, py_, x, y, ox, oy, start, d_c, g, dmin2))
+                    if split:
+                        cmin2 = min(cmin2, _clearance2(px_, py_, x, y, cx, cy, cstart, car_c, gc, cmin2))
                 if ok:
                     kap = _path_curvature(row[_KAPPA], d, d1 / lat_len, d2 / (lat_len * lat_len))
                     if (v * v * abs(kap) > p.a_lat or abs(kap) > p.kappa_max
                             or d + p.edge > row[_ROOM_L] or -d + p.edge > row[_ROOM_R]):
                         ok = False
-            dmin = math.sqrt(dmin2)
-            pen = max(0.0, 1.0 - dmin / d_c)
+            pen = max(0.0, 1.0 - math.sqrt(dmin2) / d_c)
+            if split:
+                pen = max(pen, 1.0 - math.sqrt(cmin2) / car_c)
             speed_term[j, k] = acc / n_points
             clear_term[j, k] = p.lambda_c * pen * pen
             feasible[j, k] = ok
@@ -412,11 +451,12 @@ def _plan(table, ds, length, offsets, scales, p, x, y, yaw, v0, s0, d0, last, pr
 
 @njit(cache=True)
 def _plan_batch(table, ds, length, offsets, scales, p, pose, v0, s0, d0, last, prev, scans, cos_a, sin_a,
-                n_points, speed_term, clear_term, feasible, out, choice, fallback):
+                walls, wall_res, wall_x, wall_y, n_points, speed_term, clear_term, feasible, out, choice, fallback):
     for w in range(pose.shape[0]):
         steer, speed, bj, bk, fb = _plan(table, ds, length, offsets, scales, p, pose[w, 0], pose[w, 1],
                                          pose[w, 2], v0[w], s0[w], d0[w], last[w], prev[w], scans[w], cos_a, sin_a,
-                                         n_points, speed_term[w], clear_term[w], feasible[w])
+                                         walls, wall_res, wall_x, wall_y, n_points, speed_term[w], clear_term[w],
+                                         feasible[w])
         out[w, 0] = steer
         out[w, 1] = speed
         choice[w, 0] = bj
@@ -473,6 +513,15 @@ class LatticePlanner:
             speed (the point is queried ``(1 − ρ)·Δs`` ahead instead of ``Δs``); the worse of
             the two counts. With ``ρ > 0`` a car alongside blocks a lateral move toward it,
             so the planner does not cut back before it is clear (0 = the paper's expert).
+        clearance: ``d_c``, m: a cost point nearer than this to a return is penalised (0.5 =
+            the paper's).
+        car_clearance: m, or None. The clearance ``d_c`` for the returns that lie off the
+            map's walls (another car, as the track's occupancy map tells them apart); the
+            walls keep ``clearance``. A student copies its teacher's pass with some
+            lateral error, so a teacher that keeps more room from the car leaves that error
+            room; one clearance for both would also hold it off the walls of a 2.2 m track,
+            where it stops passing. Needs ``track`` (None = ``clearance`` for every return).
+        wall_tolerance: m. A return within this distance of the map's walls is a wall.
         replan_gap: m. A new plan continues the previous one unless the car is more than
             this far off it; then it starts from the car's measured offset. A teacher that
             labels (or takes over from) a student's driving is far off its own plan, and at
@@ -511,6 +560,9 @@ class LatticePlanner:
         lookahead_curvature: float = 3.0,
         side_bias: float = 0.0,
         keep_pace: float = 0.0,
+        clearance: float = D_C,
+        car_clearance: float | None = None,
+        wall_tolerance: float = 0.15,
         replan_gap: float = 0.8,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE
@@ -526,7 +578,8 @@ class LatticePlanner:
         accel = A_ACCEL if accel is None else accel
         brake = A_BRAKE if brake is None else brake
         lo_len, hi_len = lateral_length
-        positive = dict(lateral_time=lateral_time, a_lat=a_lat, accel=accel, brake=brake, wheelbase=wheelbase,
+        positive = dict(clearance=clearance, lateral_time=lateral_time, a_lat=a_lat, accel=accel, brake=brake,
+                        wheelbase=wheelbase,
                         corridor=corridor, lateral_length_min=lo_len, replan_gap=replan_gap)
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
@@ -535,6 +588,15 @@ class LatticePlanner:
             raise AgentError(f"LatticePlanner side_bias must be a number >= 0, got {side_bias!r}")
         if not (math.isfinite(keep_pace) and 0.0 <= keep_pace <= 1.0):
             raise AgentError(f"LatticePlanner keep_pace must lie in [0, 1], got {keep_pace!r}")
+        if car_clearance is not None:
+            if not (math.isfinite(car_clearance) and car_clearance > 0):
+                raise AgentError("LatticePlanner car_clearance must be a positive number or None, "
+                                 f"got {car_clearance!r}")
+            if track is None:
+                raise AgentError("LatticePlanner car_clearance needs a track: its occupancy map tells a car's "
+                                 "returns from the walls'")
+        if not (math.isfinite(wall_tolerance) and wall_tolerance > 0):
+            raise AgentError(f"LatticePlanner wall_tolerance must be a positive number, got {wall_tolerance!r}")
         if not lo_len <= hi_len:
             raise AgentError(f"LatticePlanner lateral_length must be (min, max) with min <= max, got {lateral_length!r}")
         if len(lookahead) != 3 or not 0 < lookahead[0] <= lookahead[2] or lookahead[1] < 0:
@@ -548,13 +610,20 @@ class LatticePlanner:
         cap = SPEED_MAX if speed_cap is None else min(float(speed_cap), SPEED_MAX)
         lo_ahead, gain_ahead, hi_ahead = lookahead
         numbers = dict(
-            v_max=PAPER_V_MAX, d_c=D_C, lambda_c=LAMBDA_C, dt=POINT_DT, lateral_time=lateral_time,
+            v_max=PAPER_V_MAX, d_c=clearance, lambda_c=LAMBDA_C, dt=POINT_DT, lateral_time=lateral_time,
             lateral_min=lo_len, lateral_max=hi_len, accel=accel, brake=brake,
             kappa_max=math.tan(STEER_LIMIT) / wheelbase, a_lat=a_lat, edge=half_width + edge_margin,
             range_max=range_max, lookahead_min=lo_ahead, lookahead_gain=gain_ahead, lookahead_max=hi_ahead,
             wheelbase=wheelbase, steer_limit=STEER_LIMIT, tie_centre=2e-3, tie_switch=1e-3, speed_cap=cap,
-            reinit=replan_gap, lookahead_curvature=lookahead_curvature, side_bias=side_bias, keep_pace=keep_pace)
+            reinit=replan_gap, lookahead_curvature=lookahead_curvature, side_bias=side_bias, keep_pace=keep_pace,
+            car_clearance=car_clearance or 0.0, wall_tolerance=wall_tolerance)
         self.params = PlannerParams(**{key: float(value) for key, value in numbers.items()})
+        if car_clearance is None:  # the kernels take a map either way; this one is never read
+            self._walls, self._walls_at = np.zeros((1, 1), np.float32), (1.0, 0.0, 0.0)
+        else:
+            occupancy = track.occupancy
+            self._walls = np.ascontiguousarray(occupancy.distance, dtype=np.float32)
+            self._walls_at = (float(occupancy.resolution), *map(float, occupancy.origin))
         self._angles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._hint: np.ndarray | None = None
         self._last: np.ndarray | None = None
@@ -612,7 +681,8 @@ class LatticePlanner:
         if self._prev is None or len(self._prev) != k:
             self._prev = np.zeros((k, 6))
         _plan_batch(self._table, self._curve.ds, self._curve.length, self.offsets, self.speed_scales,
-                    self.params, pose, speed, s, d, last, self._prev, scans, cos_a, sin_a, N_POINTS,
+                    self.params, pose, speed, s, d, last, self._prev, scans, cos_a, sin_a, self._walls,
+                    *self._walls_at, N_POINTS,
                     speed_term, clear_term, feasible, out, choice, fallback)
         self._last = self.offsets[choice[:, 0]]
         self.infeasible_steps += int(fallback.sum())
