@@ -150,6 +150,34 @@ def test_reward_is_progress_minus_collision():
     np.testing.assert_allclose(r(np.array([1.0, 2.0]), np.array([False, True])), [0.01, 0.02 - 3.0])
 
 
+def test_near_penalty_falls_linearly_with_the_cars_separation():
+    r = RewardConfig(near=0.1, near_distance=0.8)
+    got = r(np.zeros(3), np.zeros(3, bool), np.array([0.0, 0.4, 1.0]))
+    np.testing.assert_allclose(got, [-0.1, -0.05, 0.0])
+    with pytest.raises(ValueError, match="separation"):
+        r(np.zeros(3), np.zeros(3, bool))
+    with pytest.raises(ValueError, match="near_distance"):
+        RewardConfig(near=0.1, near_distance=0.0)
+    np.testing.assert_allclose(RewardConfig()(np.ones(2), np.zeros(2, bool)), [0.01, 0.01])  # the paper's
+
+
+def test_env_rewards_closeness_to_the_other_car(track):
+    """Two cars 0.5 m apart side by side at rest: each step costs both ``near·(1 − 0.5/0.7)``."""
+    sc = [scenario(delta_s0=0.0, r_opp="left", duration=1.0)]
+    plain = H2HParallelEnv(track, sc, beam_stride=8)
+    near = H2HParallelEnv(track, sc, beam_stride=8, reward=RewardConfig(near=0.07, near_distance=2.0))
+    stop = {"ego": np.zeros(2), "opponent": np.zeros(2)}
+    for env in (plain, near):
+        env.reset(seed=0)
+    _, r0, *_ = plain.step(stop)
+    _, r1, *_ = near.step(stop)
+    poses = near.worlds.sim.state[0, :, :2]
+    gap = float(np.hypot(*(poses[0] - poses[1])))
+    assert 0.0 < gap < 2.0
+    for agent in ("ego", "opponent"):
+        assert r1[agent] - r0[agent] == pytest.approx(-0.07 * (1 - gap / 2.0), abs=1e-9)
+
+
 def test_outcome_rules():
     assert episode_outcome(gap=0.6, collision_kinds=(None, None))["outcome"] == "overtake"
     assert episode_outcome(gap=0.5, collision_kinds=(None, None))["outcome"] == "follow"

@@ -108,7 +108,9 @@ class PPOConfig:
         variant: if set, the BC checkpoint must be this End2Race variant (e.g. ``"gru"``).
         network: with ``variant``, `NetworkConfig` field overrides the checkpoint must also
             have (as `BCConfig.network`), e.g. ``{"mixture": 3}``.
-        reward_progress, reward_collision, reward_time: the env's `RewardConfig`.
+        reward_progress, reward_collision, reward_time, reward_near, reward_near_distance: the
+            env's `RewardConfig` (``reward_near`` 0, the paper's reward, leaves out the penalty
+            for driving close to the other car).
         device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
         seed: seeds the model, the scenario noise and the env.
         snapshot_every: also save an End2Race checkpoint every this many iterations (0 = never).
@@ -151,6 +153,8 @@ class PPOConfig:
     reward_progress: float = _REWARD.progress
     reward_collision: float = _REWARD.collision
     reward_time: float = _REWARD.time
+    reward_near: float = _REWARD.near
+    reward_near_distance: float = _REWARD.near_distance
     device: str = "auto"
     seed: int = 0
     snapshot_every: int = 50
@@ -188,11 +192,16 @@ class PPOConfig:
                                                    and 0.0 < self.average_decay < 1.0):
             raise TrainingError("PPOConfig.average_decay must be None or a float in (0, 1), "
                                 f"got {self.average_decay!r}")
+        try:
+            self.reward()
+        except ValueError as exc:
+            raise TrainingError(f"PPOConfig reward_*: {exc}") from None
         if self.device != "auto" and not self.device.startswith(("cpu", "cuda")):
             raise TrainingError(f"PPOConfig.device must be 'auto', 'cpu' or 'cuda[:i]', got {self.device!r}")
 
     def reward(self) -> RewardConfig:
-        return RewardConfig(progress=self.reward_progress, collision=self.reward_collision, time=self.reward_time)
+        return RewardConfig(progress=self.reward_progress, collision=self.reward_collision, time=self.reward_time,
+                            near=self.reward_near, near_distance=self.reward_near_distance)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
