@@ -49,6 +49,31 @@ def test_masked_loss_known_answer():
     assert masked_bc_loss(pred, target, weights, speed_weight=0.0)[0].item() == pytest.approx(18 / 4)
 
 
+def test_toward_weight_weighs_steering_errors_toward_a_near_car():
+    """Steer errors +1, −2, +3: the car is on the left of step 1 (error toward it), on the left of
+    step 2 (away) and nowhere near step 3. With toward_weight 5: (5·1 + 4 + 9) / 3; the reported
+    steer MSE stays (1 + 4 + 9) / 3, and without the side column the loss is the plain one."""
+    target = torch.tensor([[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]])
+    pred = torch.tensor([[[1.0, 0.0], [-2.0, 0.0], [3.0, 0.0]]])
+    mask = torch.ones(1, 3, dtype=torch.bool)
+    loss, steer, _ = masked_bc_loss(pred, target, mask, speed_weight=0.0, toward_weight=5.0)
+    assert loss.item() == pytest.approx(18 / 3) and steer.item() == pytest.approx(14 / 3)
+    right = target * torch.tensor([1.0, 1.0, -1.0])  # the car on the right: step 2's error is toward it
+    assert masked_bc_loss(pred, right, mask, 0.0, 5.0)[0].item() == pytest.approx((1 + 5 * 4 + 9) / 3)
+    assert masked_bc_loss(pred, target[..., :2], mask, 0.0, 5.0)[0].item() == pytest.approx(14 / 3)
+
+
+def test_toward_weight_trains_and_refuses_a_mixture_head(dataset_dir, tmp_path):
+    res = train_bc(dataset_dir, tmp_path / "t", _cfg(epochs=1, toward_weight=4.0, near_distance=3.0),
+                   progress=False)
+    plain = train_bc(dataset_dir, tmp_path / "p", _cfg(epochs=1), progress=False)
+    assert math.isfinite(res.final_train_loss) and res.final_train_loss != plain.final_train_loss
+    with pytest.raises(TrainingError, match="toward_weight needs the paper's head"):
+        BCConfig(toward_weight=4.0, network={"mixture": 3})
+    with pytest.raises(TrainingError, match="toward_weight must be a positive finite number"):
+        BCConfig(toward_weight=0.0)
+
+
 def test_near_weight_trains_on_weighted_steps(dataset_dir, tmp_path):
     res = train_bc(dataset_dir, tmp_path / "w", _cfg(epochs=1, near_weight=5.0, near_distance=3.0), progress=False)
     plain = train_bc(dataset_dir, tmp_path / "p", _cfg(epochs=1), progress=False)

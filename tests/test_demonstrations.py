@@ -143,6 +143,23 @@ def test_near_opponent_weights_mark_the_steps_close_to_the_other_car(dataset_dir
     assert w[3, 0] == 4.0 and w[0, 0] == 1.0  # the ram starts 1.5 m behind, the others 4 m
 
 
+def test_near_opponent_sides_say_where_the_other_car_is(dataset_dir):
+    """+1 with the other car on the ego's left (its frame), −1 on the right, 0 when far or dead ahead."""
+    ds = DemonstrationDataset(dataset_dir)
+    side = ds.near_opponent_sides(2.5, drop_collisions=False)
+    weights = ds.near_opponent_weights(2.5, 4.0, drop_collisions=False)
+    assert side.shape == weights.shape and set(np.unique(side)) <= {-1.0, 0.0, 1.0}
+    assert side.any() and not side[weights == 1.0].any()  # only near steps have a side
+    for row in range(len(ds)):
+        pose = ds.episode(row)["pose"]
+        rel = pose[:, 1, :2] - pose[:, 0, :2]
+        lateral = -np.sin(pose[:, 0, 2]) * rel[:, 0] + np.cos(pose[:, 0, 2]) * rel[:, 1]
+        marked = side[row, :len(pose)] != 0
+        np.testing.assert_array_equal(np.sign(lateral[marked]), side[row, :len(pose)][marked])
+        assert (np.abs(lateral[marked]) > 0.1).all()
+    assert ds.near_opponent_sides(0.01, drop_collisions=False).sum() == 0
+
+
 def test_sequences_and_padded_arrays_drop_collisions(dataset_dir):
     ds = DemonstrationDataset(dataset_dir)
     assert ds.kept() == [0, 1, 2] and ds.kept(drop_collisions=False) == [0, 1, 2, 3]

@@ -86,6 +86,12 @@ class BCConfig:
         near_weight, near_distance: loss weight of the steps where the cars' centres are
             within ``near_distance`` metres (1.0 = every step alike, the paper's). Passing is
             a small share of the steps but where a student crashes.
+        toward_weight: on the steps within ``near_distance``, a steering error toward the other
+            car weighs this much, one away from it 1 (1.0 = the symmetric MSE, the paper's).
+            On its teacher's own states a quick BC student, level with the car, steers toward
+            it by 0.023 rad on average (76 % of those steps; docs/results.md, seventh round):
+            the pull back to the racing line leaks into the pass. An asymmetric loss moves the
+            student's errors there to the side away from the car.
         init_from: an End2Race ``.ckpt`` of this architecture to start from instead of a
             fresh network (fine-tuning, e.g. after a DAgger round); None = fresh.
         ema_decay: if set, a running (Polyak) average of the weights, updated after every
@@ -112,6 +118,7 @@ class BCConfig:
     collided_tail: float | None = None
     near_weight: float = 1.0
     near_distance: float = 1.5
+    toward_weight: float = 1.0
     chunk_steps: int | None = None
     burn_in: int = 40
     init_from: str | None = None
@@ -154,7 +161,10 @@ class BCConfig:
         longest = self.chunk_steps if self.chunk_steps is not None else self.burn_in
         if isinstance(self.burn_in, bool) or not isinstance(self.burn_in, int) or not 0 <= self.burn_in <= longest:
             raise TrainingError(f"BCConfig.burn_in must be an integer in [0, chunk_steps], got {self.burn_in!r}")
-        for name in ("near_weight", "near_distance"):
+        if self.toward_weight != 1.0 and isinstance(self.network, dict) and self.network.get("mixture"):
+            raise TrainingError("BCConfig.toward_weight needs the paper's head; a mixture head is trained by "
+                                "its likelihood")
+        for name in ("near_weight", "near_distance", "toward_weight"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise TrainingError(f"BCConfig.{name} must be a positive finite number, got {v!r}")
@@ -204,20 +214,30 @@ class BCResult:
 
 # ------------------------------------------------------------------ loss
 def masked_bc_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-                   speed_weight: float = 0.05) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                   speed_weight: float = 0.05,
+                   toward_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(loss, steer_mse, speed_mse)`` over the steps where ``mask`` is True.
 
     Args:
-        pred, target: ``(E, T, 2)`` = (steer [rad], speed [m/s]).
+        pred: ``(E, T, 2)`` = (steer [rad], speed [m/s]).
+        target: ``(E, T, 2)`` likewise, or ``(E, T, 3)`` with the side of a near other car
+            (+1 left, −1 right, 0 none) in the last column.
         mask: ``(E, T)`` bool, True on real steps; padded steps do not count at all. Float
             weights work too: the losses are then weighted means.
         speed_weight: loss = ``speed_weight · speed_mse + steer_mse``.
+        toward_weight: with the side column, a steering error toward the near car counts this
+            many times in the loss (`BCConfig.toward_weight`); ``steer_mse`` stays unweighted.
     """
     m = mask.to(pred.dtype)
     n = m.sum().clamp(min=1.0)
-    se = (pred - target).square() * m[..., None]
+    err = pred - target[..., :2]
+    se = err.square() * m[..., None]
     steer_mse, speed_mse = se[..., 0].sum() / n, se[..., 1].sum() / n
-    return speed_weight * speed_mse + steer_mse, steer_mse, speed_mse
+    steer_loss = steer_mse
+    if toward_weight != 1.0 and target.shape[-1] == 3:
+        toward = (err[..., 0] * target[..., 2] > 0).to(pred.dtype)
+        steer_loss = (se[..., 0] * (1.0 + (toward_weight - 1.0) * toward)).sum() / n
+    return speed_weight * speed_mse + steer_loss, steer_mse, speed_mse
 
 
 def mixture_loss(logits: torch.Tensor, means: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor,
@@ -244,7 +264,8 @@ def mixture_loss(logits: torch.Tensor, means: torch.Tensor, log_std: torch.Tenso
 
 
 def network_bc_loss(net: End2RaceNet, features: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-                    speed_weight: float = 0.05) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                    speed_weight: float = 0.05,
+                    toward_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(loss, steer_mse, speed_mse)`` of ``net``'s head on the core's ``features``.
 
     The paper's head is trained by `masked_bc_loss`; a mixture head by `mixture_loss`, its
@@ -252,12 +273,12 @@ def network_bc_loss(net: End2RaceNet, features: torch.Tensor, target: torch.Tens
     curve row and the best-epoch choice use those MSEs for every head, so curves compare.
     """
     if not net.config.mixture:
-        return masked_bc_loss(net.head(features), target, mask, speed_weight)
+        return masked_bc_loss(net.head(features), target, mask, speed_weight, toward_weight)
     head = net.head[2]
     logits, means, log_std = head.parameters_of(net.head[:2](features))
-    loss = mixture_loss(logits, means, log_std, target, mask)
+    loss = mixture_loss(logits, means, log_std, target[..., :2], mask)
     with torch.no_grad():
-        _, steer_mse, speed_mse = masked_bc_loss(head.action_of(logits, means), target, mask, speed_weight)
+        _, steer_mse, speed_mse = masked_bc_loss(head.action_of(logits, means), target[..., :2], mask, speed_weight)
     return loss, steer_mse, speed_mse
 
 
@@ -310,7 +331,7 @@ def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, ba
 
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
                device: torch.device, speed_weight: float, optimizer: torch.optim.Optimizer | None = None,
-               grad_clip: float | None = None, after_step: Any = None) -> dict[str, float]:
+               grad_clip: float | None = None, after_step: Any = None, toward_weight: float = 1.0) -> dict[str, float]:
     """One pass over the whole episodes ``order``; trains when ``optimizer`` is given.
 
     Returns step-weighted mean losses over the pass (for training: as the weights moved).
@@ -320,7 +341,7 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
             x, y, m = _to_device(arrays, idx, device)
             yield (lambda: net.features(x)[0]), y, m
 
-    return _run_batches(net, batches(), speed_weight, optimizer, grad_clip, after_step)
+    return _run_batches(net, batches(), speed_weight, optimizer, grad_clip, after_step, toward_weight)
 
 
 def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: np.ndarray, config: BCConfig,
@@ -337,17 +358,18 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
                                                      config.burn_in, device)
             yield (lambda: window_forward(net, burn, x, at_start)), y, m
 
-    return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip, after_step)
+    return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip, after_step,
+                        config.toward_weight)
 
 
 def _run_batches(net: End2RaceNet, batches, speed_weight: float, optimizer: torch.optim.Optimizer | None,
-                 grad_clip: float | None, after_step: Any = None) -> dict[str, float]:
+                 grad_clip: float | None, after_step: Any = None, toward_weight: float = 1.0) -> dict[str, float]:
     """The loss (and, with ``optimizer``, a step) of each ``(predict, targets, mask)`` batch, ``predict``
     giving the core's features; the pass's step-weighted mean losses."""
     steer_sum = speed_sum = steps = 0.0
     for predict, y, m in batches:
         with torch.set_grad_enabled(optimizer is not None):
-            loss, steer, speed = network_bc_loss(net, predict(), y, m, speed_weight)
+            loss, steer, speed = network_bc_loss(net, predict(), y, m, speed_weight, toward_weight)
         if optimizer is not None:
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -475,6 +497,9 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
         if config.near_weight != 1.0:  # the mask becomes per-step loss weights
             mask = mask * ds.near_opponent_weights(config.near_distance, config.near_weight,
                                                    config.drop_collisions, config.collided_tail)
+        if config.toward_weight != 1.0:  # the side of a near other car rides along as a third target
+            sides = ds.near_opponent_sides(config.near_distance, config.drop_collisions, config.collided_tail)
+            targets = np.concatenate([targets, sides[..., None]], axis=-1)
         arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
         saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress)
         if not folder.file("policy.ckpt").exists() and run.best["weights"] is not None:
@@ -624,7 +649,7 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
         tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch, after_step)
     else:
         tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
-                        run.optimizer, config.grad_clip, after_step)
+                        run.optimizer, config.grad_clip, after_step, config.toward_weight)
     run.net.eval()
     va = _run_epoch(run.policy_net(), arrays, val_rows, config.batch_size, device, config.speed_weight)
     row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],

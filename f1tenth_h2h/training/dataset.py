@@ -260,6 +260,24 @@ class DemonstrationDataset:
             out[row, :len(gap)][gap < distance] = weight
         return out
 
+    def near_opponent_sides(self, distance: float, drop_collisions: bool = True,
+                            collided_tail: float | None = None, min_offset: float = 0.1) -> np.ndarray:
+        """``(E, T_max)`` float32 in `as_padded_arrays`' layout: on the steps where the cars'
+        centres are within ``distance`` metres, the side the other car is on in the ego's
+        frame (+1 left, −1 right; 0 when it is within ``min_offset`` of straight ahead or
+        behind); 0 elsewhere and on padding. What `BCConfig.toward_weight` weighs errors by."""
+        keep = self.kept(drop_collisions, collided_tail)
+        t_max = max(int(self._episodes[i]["steps"]) for i in keep)
+        out = np.zeros((len(keep), t_max), np.float32)
+        for row, i in enumerate(keep):
+            pose = self.episode(i, ("pose",))["pose"]
+            dx, dy = (pose[:, 1, :2] - pose[:, 0, :2]).T
+            yaw = pose[:, 0, 2]
+            lateral = -np.sin(yaw) * dx + np.cos(yaw) * dy
+            side = np.where(np.abs(lateral) > min_offset, np.sign(lateral), 0.0)
+            out[row, :len(side)] = np.where(np.hypot(dx, dy) < distance, side, 0.0)
+        return out
+
 
 def _stack_padded(arrays: list[np.ndarray], fill: float = 0.0) -> np.ndarray:
     """Concatenate ``(E_i, T_i, ...)`` arrays along episodes, padding time to the longest with ``fill``."""
@@ -373,3 +391,9 @@ class CombinedDataset:
         """The parts' `DemonstrationDataset.near_opponent_weights`, stacked like `as_padded_arrays`."""
         return _stack_padded([p.near_opponent_weights(distance, weight, drop_collisions, collided_tail)
                               for p in self._parts_with_episodes(drop_collisions, collided_tail)], fill=1.0)
+
+    def near_opponent_sides(self, distance: float, drop_collisions: bool = True,
+                            collided_tail: float | None = None, min_offset: float = 0.1) -> np.ndarray:
+        """The parts' `DemonstrationDataset.near_opponent_sides`, stacked like `as_padded_arrays`."""
+        return _stack_padded([p.near_opponent_sides(distance, drop_collisions, collided_tail, min_offset)
+                              for p in self._parts_with_episodes(drop_collisions, collided_tail)])
