@@ -49,7 +49,7 @@ import warnings
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -251,14 +251,10 @@ class DemonstrationDataset:
         Passing is a small share of the steps but where a student fails; weighting those
         steps up tells BC what matters. Padding gets 1 (the mask zeroes it anyway).
         """
-        keep = self.kept(drop_collisions, collided_tail)
-        t_max = max(int(self._episodes[i]["steps"]) for i in keep)
-        out = np.ones((len(keep), t_max), np.float32)
-        for row, i in enumerate(keep):
-            pose = self.episode(i, ("pose",))["pose"]  # not the scans
-            gap = np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T)
-            out[row, :len(gap)][gap < distance] = weight
-        return out
+        def per_step(pose: np.ndarray) -> np.ndarray:
+            return np.where(np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T) < distance, weight, 1.0)
+
+        return self._per_step_of_poses(per_step, 1.0, drop_collisions, collided_tail)
 
     def near_opponent_sides(self, distance: float, drop_collisions: bool = True,
                             collided_tail: float | None = None, min_offset: float = 0.1) -> np.ndarray:
@@ -266,16 +262,25 @@ class DemonstrationDataset:
         centres are within ``distance`` metres, the side the other car is on in the ego's
         frame (+1 left, −1 right; 0 when it is within ``min_offset`` of straight ahead or
         behind); 0 elsewhere and on padding. What `BCConfig.toward_weight` weighs errors by."""
-        keep = self.kept(drop_collisions, collided_tail)
-        t_max = max(int(self._episodes[i]["steps"]) for i in keep)
-        out = np.zeros((len(keep), t_max), np.float32)
-        for row, i in enumerate(keep):
-            pose = self.episode(i, ("pose",))["pose"]
+        def per_step(pose: np.ndarray) -> np.ndarray:
             dx, dy = (pose[:, 1, :2] - pose[:, 0, :2]).T
             yaw = pose[:, 0, 2]
             lateral = -np.sin(yaw) * dx + np.cos(yaw) * dy
             side = np.where(np.abs(lateral) > min_offset, np.sign(lateral), 0.0)
-            out[row, :len(side)] = np.where(np.hypot(dx, dy) < distance, side, 0.0)
+            return np.where(np.hypot(dx, dy) < distance, side, 0.0)
+
+        return self._per_step_of_poses(per_step, 0.0, drop_collisions, collided_tail)
+
+    def _per_step_of_poses(self, per_step: Callable[[np.ndarray], np.ndarray], fill: float, drop_collisions: bool,
+                           collided_tail: float | None) -> np.ndarray:
+        """``(E, T_max)`` float32 of ``per_step(pose (T, 2, 3)) → (T,)`` over the kept episodes, in
+        `as_padded_arrays`' layout, ``fill`` on padding (the poses are read without the scans)."""
+        keep = self.kept(drop_collisions, collided_tail)
+        t_max = max(int(self._episodes[i]["steps"]) for i in keep)
+        out = np.full((len(keep), t_max), fill, np.float32)
+        for row, i in enumerate(keep):
+            values = per_step(self.episode(i, ("pose",))["pose"])
+            out[row, :len(values)] = values
         return out
 
 
