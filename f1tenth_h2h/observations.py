@@ -140,6 +140,15 @@ def full_observations(state: np.ndarray, scans: np.ndarray, frenet: np.ndarray) 
     }
 
 
+def in_ego_frame(ego_pose: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(ahead, left)`` metres of points ``xy (..., 2)`` in the frame of the car at
+    ``ego_pose (..., 3)`` (x, y, yaw): where the other car is, as the ego sees it."""
+    ego, xy = np.asarray(ego_pose, np.float64), np.asarray(xy, np.float64)
+    dx, dy = xy[..., 0] - ego[..., 0], xy[..., 1] - ego[..., 1]
+    cos, sin = np.cos(ego[..., 2]), np.sin(ego[..., 2])
+    return cos * dx + sin * dy, -sin * dx + cos * dy
+
+
 def flat_observation(obs: dict[str, np.ndarray], beam_stride: int = 1) -> np.ndarray:
     """The End2Race input: every ``beam_stride``-th beam followed by own speed.
 

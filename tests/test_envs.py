@@ -150,6 +150,15 @@ def test_reward_is_progress_minus_collision():
     np.testing.assert_allclose(r(np.array([1.0, 2.0]), np.array([False, True])), [0.01, 0.02 - 3.0])
 
 
+def test_in_ego_frame_known_answer():
+    from f1tenth_h2h.observations import in_ego_frame
+
+    ahead, left = in_ego_frame(np.array([[1.0, 1.0, np.pi / 2]]), np.array([[1.0, 3.0]]))  # facing +y, 2 m up
+    np.testing.assert_allclose([ahead[0], left[0]], [2.0, 0.0], atol=1e-12)
+    ahead, left = in_ego_frame(np.array([0.0, 0.0, 0.0]), np.array([-1.0, 0.5]))  # behind, on the left
+    assert (float(ahead), float(left)) == (-1.0, 0.5)
+
+
 def test_near_penalty_falls_linearly_with_the_cars_separation():
     r = RewardConfig(near=0.1, near_distance=0.8)
     got = r(np.zeros(3), np.zeros(3, bool), np.array([0.0, 0.4, 1.0]))

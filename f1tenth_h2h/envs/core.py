@@ -226,8 +226,8 @@ class HeadToHeadWorlds:
         st.speed_sum += res.state[..., dynamics.V]
         st.steps += 1
         collided = res.collision != NO_COLLISION
-        separation = np.hypot(*(xy[:, EGO] - xy[:, OPPONENT]).T)[:, None]  # (N, 1): both cars' term
-        rewards = self.reward(gained, collided, separation)
+        separation = np.hypot(*(xy[:, EGO] - xy[:, OPPONENT]).T)[:, None] if self.reward.near > 0 else None
+        rewards = self.reward(gained, collided, separation)  # separation (N, 1): both cars' near term
         fault = np.array([f is not None for f in faults]) if faults else np.zeros(self.n_worlds, bool)
         terminated = collided.any(axis=1) | fault
         truncated = (st.steps >= st.max_steps) & ~terminated

@@ -55,7 +55,7 @@ import numpy as np
 
 from f1tenth_h2h.atomic import atomic_write, write_json  # noqa: F401 (re-exported)
 from f1tenth_h2h.errors import DatasetError
-from f1tenth_h2h.observations import flat_observation
+from f1tenth_h2h.observations import flat_observation, in_ego_frame
 
 FORMAT_NAME = "f1tenth_h2h.demonstrations"
 FORMAT_VERSION = 1
@@ -263,11 +263,9 @@ class DemonstrationDataset:
         frame (+1 left, −1 right; 0 when it is within ``min_offset`` of straight ahead or
         behind); 0 elsewhere and on padding. What `BCConfig.toward_weight` weighs errors by."""
         def per_step(pose: np.ndarray) -> np.ndarray:
-            dx, dy = (pose[:, 1, :2] - pose[:, 0, :2]).T
-            yaw = pose[:, 0, 2]
-            lateral = -np.sin(yaw) * dx + np.cos(yaw) * dy
-            side = np.where(np.abs(lateral) > min_offset, np.sign(lateral), 0.0)
-            return np.where(np.hypot(dx, dy) < distance, side, 0.0)
+            ahead, left = in_ego_frame(pose[:, 0], pose[:, 1, :2])
+            side = np.where(np.abs(left) > min_offset, np.sign(left), 0.0)
+            return np.where(np.hypot(ahead, left) < distance, side, 0.0)
 
         return self._per_step_of_poses(per_step, 0.0, drop_collisions, collided_tail)
 

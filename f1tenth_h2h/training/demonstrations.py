@@ -24,6 +24,7 @@ import numpy as np
 
 from f1tenth_h2h.fingerprints import jsonable, sha256_file, short_hash
 from f1tenth_h2h.workers import explain_broken_pool, process_pool
+from f1tenth_h2h.observations import in_ego_frame
 from f1tenth_h2h.training.dataset import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -102,11 +103,8 @@ class ActionNoise:
 
         if obs is None or "opponent_pose" not in obs:
             raise ValueError("ActionNoise.push needs the ego's pose and the opponent_pose in the observation")
-        ego, opp = np.asarray(obs["pose"], np.float64), np.asarray(obs["opponent_pose"], np.float64)
-        dx, dy = opp[:, 0] - ego[:, 0], opp[:, 1] - ego[:, 1]
-        cos, sin = np.cos(ego[:, 2]), np.sin(ego[:, 2])
-        ahead, left = cos * dx + sin * dy, -sin * dx + cos * dy  # the other car in the ego's frame
-        near = (np.hypot(dx, dy) < self.push_distance) & (ahead > -CAR_LENGTH)
+        ahead, left = in_ego_frame(obs["pose"], np.asarray(obs["opponent_pose"])[:, :2])
+        near = (np.hypot(ahead, left) < self.push_distance) & (ahead > -CAR_LENGTH)
         return np.where(near, self.push * np.sign(left), 0.0)
 
     def to_dict(self) -> dict[str, float]:
