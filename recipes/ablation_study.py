@@ -24,6 +24,9 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     # 4b. pick a PPO run's policy on held-out scenarios: its start and its snapshots
     #     (--ppo '{"snapshot_every": 4}'), each on 256 random Austin starts that are not the grid's
     python recipes/ablation_study.py select runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/select.json
+    # 4c. a PPO policy leaning back toward its start in weight space (what PPOConfig.start_weight saves)
+    python recipes/ablation_study.py interpolate runs/abl/ppo_half.ckpt runs/abl/ppo_ours/policy.ckpt \
+        runs/abl/bc_T_dag1/policy.ckpt --start-weight 0.5
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 
@@ -187,6 +190,21 @@ def passes(args: argparse.Namespace) -> None:
                           "every": args.every, "cells": cells})
 
 
+def interpolate(args: argparse.Namespace) -> None:
+    """``(1 − w)·policy + w·start`` in weight space, saved as a checkpoint that records both."""
+    from f1tenth_h2h.fingerprints import sha256_file
+    from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
+    from f1tenth_h2h.policies.network import interpolate_networks
+
+    policy, info = load_policy(args.policy)
+    start, _ = load_policy(args.start)
+    net = interpolate_networks(policy, start, args.start_weight)
+    save_policy(args.out, net, info={**info, "interpolated": {
+        "policy": args.policy, "policy_sha256": sha256_file(args.policy), "start": args.start,
+        "start_sha256": sha256_file(args.start), "start_weight": args.start_weight}})
+    print(f"wrote {args.out}: {1 - args.start_weight:g} x {args.policy} + {args.start_weight:g} x {args.start}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -226,6 +244,11 @@ def main() -> None:
     v.add_argument("--scenarios", type=int, default=256, help="random scenarios (the grid's lines and α, any start)")
     v.add_argument("--seed", type=int, default=1, help="the sampler's seed")
     v.add_argument("--workers", type=int, default=2)
+    i = sub.add_parser("interpolate", help="a policy leaning back toward its start in weight space (WiSE-FT)")
+    i.add_argument("out", help="the .ckpt to write")
+    i.add_argument("policy", help="the fine-tuned .ckpt")
+    i.add_argument("start", help="the .ckpt it started from")
+    i.add_argument("--start-weight", type=float, default=0.5, help="w in (1 - w)·policy + w·start")
     e = sub.add_parser("eval", help="a table row: the full Austin grid and one lap per track")
     e.add_argument("agent", help="a .ckpt or an agent name")
     e.add_argument("--kwargs", default="{}", help="agent options, JSON")
@@ -242,7 +265,8 @@ def main() -> None:
     g.add_argument("--every", type=int, default=4, help="every Nth scenario of a cell (80 each)")
     args = p.parse_args()
     {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "select": select,
-     "eval": evaluate_row, "passes": passes}[args.command](args)
+     "interpolate": interpolate, "eval": evaluate_row,
+     "passes": passes}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from f1tenth_h2h.policies.network import (  # noqa: E402
     NetworkConfig,
     ObservationEncoder,
     count_parameters,
+    interpolate_networks,
     variant_config,
 )
 
@@ -130,3 +131,21 @@ def test_non_checkpoints_are_refused(tmp_path):
     torch.save({"format": "something.else"}, tmp_path / "other.ckpt")
     with pytest.raises(PolicyError, match="format 'something.else'"):
         load_policy(tmp_path / "other.ckpt")
+
+
+def test_interpolate_networks_is_a_straight_line_in_weight_space():
+    torch.manual_seed(0)
+    a, b = End2RaceNet(), End2RaceNet()
+    for w, want in ((0.0, a), (1.0, b)):
+        got = interpolate_networks(a, b, w)
+        assert all(torch.equal(x, y) for x, y in zip(got.parameters(), want.parameters()))
+    mid = interpolate_networks(a, b, 0.25)
+    for x, pa, pb in zip(mid.parameters(), a.parameters(), b.parameters()):
+        torch.testing.assert_close(x, 0.75 * pa + 0.25 * pb)
+    assert mid is not a and next(a.parameters()).data_ptr() != next(mid.parameters()).data_ptr()  # a new network
+    assert not torch.equal(next(a.parameters()), next(mid.parameters()))
+    with pytest.raises(PolicyError, match="architectures"):
+        interpolate_networks(a, End2RaceNet(variant_config("lstm")), 0.5)
+    for bad in (-0.5, 2.0, math.nan):
+        with pytest.raises(PolicyError, match="weight"):
+            interpolate_networks(a, b, bad)

@@ -457,3 +457,30 @@ def test_weight_average_skips_value_warmup_and_resumes(gru_ckpt, scenario_file, 
     with pytest.raises(TrainingError, match="average_decay"):  # a plain run's folder has no average to resume
         finetune_ppo(gru_ckpt, tmp_path / "ref", dataclasses.replace(cfg(3), average_decay=None, iterations=4),
                      progress=False)
+
+
+def test_start_weight_leans_the_saved_policy_back_to_its_start(gru_ckpt, scenario_file, tmp_path):
+    """``start_weight``: the rollouts are the plain run's; the saved actor is (1 - w)·actor + w·start,
+    and re-running a finished run with another weight re-saves it without training."""
+    def cfg(**kw):
+        return _config(scenario_file, iterations=2, lr=1e-3, **kw)
+
+    plain = finetune_ppo(gru_ckpt, tmp_path / "plain", cfg(), progress=False)
+    half = finetune_ppo(gru_ckpt, tmp_path / "half", cfg(start_weight=0.25), progress=False)
+    assert _untimed(read_curve_rows(half.curve_path)) == _untimed(read_curve_rows(plain.curve_path))
+    start = load_policy(gru_ckpt)[0].state_dict()
+    actor = load_policy(plain.policy_path)[0].state_dict()
+    got, info = load_policy(half.policy_path)
+    for k, v in got.state_dict().items():
+        torch.testing.assert_close(v, 0.75 * actor[k] + 0.25 * start[k], rtol=1e-5, atol=1e-6)
+    assert info["ppo_config"]["start_weight"] == 0.25
+    assert not all(torch.equal(actor[k], start[k]) for k in start)  # the run moved: the test can fail
+
+    again = finetune_ppo(gru_ckpt, tmp_path / "plain", cfg(start_weight=1.0), progress=False)
+    assert again.iterations_this_run == 0
+    resaved = load_policy(again.policy_path)[0].state_dict()
+    assert all(torch.equal(resaved[k], start[k]) for k in start)
+
+    for bad in (-0.1, 1.5, float("nan"), "half"):
+        with pytest.raises(TrainingError, match="start_weight"):
+            PPOConfig(start_weight=bad)

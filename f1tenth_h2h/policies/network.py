@@ -21,6 +21,7 @@ one world of a batch work the same way for every variant.
 """
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 from dataclasses import asdict, dataclass, replace
@@ -337,6 +338,25 @@ class End2RaceNet(nn.Module):
         """One control step: ``(batch, B + 1)`` → ``(batch, 2)`` actions and the new state."""
         action, state = self.forward(obs.unsqueeze(1), state)
         return action.squeeze(1), state
+
+
+def interpolate_networks(start: End2RaceNet, end: End2RaceNet, weight: float) -> End2RaceNet:
+    """A new network whose parameters are ``(1 − weight)·start + weight·end``.
+
+    Interpolating a fine-tuned policy with the one it started from (WiSE-FT) keeps most
+    of what fine-tuning gained where it trained and the start's behaviour where it did
+    not; the two must share an architecture. Buffers (the LiDAR normalisation) are
+    ``start``'s.
+    """
+    if not (isinstance(weight, (int, float)) and math.isfinite(weight) and 0.0 <= weight <= 1.0):
+        raise PolicyError(f"interpolation weight must be a number in [0, 1], got {weight!r}")
+    if replace(start.config, mask_p=0.0) != replace(end.config, mask_p=0.0):
+        raise PolicyError(f"cannot interpolate networks of different architectures: {start.config} and {end.config}")
+    out = copy.deepcopy(start)
+    with torch.no_grad():
+        for mine, theirs in zip(out.parameters(), end.parameters()):
+            mine.lerp_(theirs.detach().to(mine.device), float(weight))
+    return out
 
 
 def count_parameters(module: nn.Module) -> int:

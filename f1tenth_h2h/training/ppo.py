@@ -24,6 +24,7 @@ Output folder (``out_dir``):
 """
 from __future__ import annotations
 
+import copy
 import io
 import math
 import os
@@ -51,7 +52,7 @@ from f1tenth_h2h.training.runs import (
 )
 
 _REWARD = RewardConfig()
-RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads")
+RESUMABLE_CHANGES = ("iterations", "device", "snapshot_every", "torch_threads", "start_weight")
 """Config fields that may differ when a run is resumed."""
 RESUME_FILE = "last.pt"
 RESUME_FORMAT = "f1tenth_h2h.ppo_resume"
@@ -120,6 +121,13 @@ class PPOConfig:
             still use the actor as trained. None = the actor as trained (SB3's and the paper's).
             At the quick preset's budget the policy swings by several points from iteration to
             iteration (docs/results.md, fourth round); an average of the last iterates damps that.
+        start_weight: the saved policy is ``(1 − w)·PPO + w·start`` in weight space, PPO being the
+            actor or its running average and start the BC policy it began from (WiSE-FT,
+            `f1tenth_h2h.policies.network.interpolate_networks`). The rollouts still use the actor
+            as trained. 0 = PPO's weights (SB3's and the paper's). Measured: half way keeps PPO's
+            head-to-head gains and adds to them, and keeps the start's laps on tracks PPO never
+            drove (docs/results.md, eighth round). A finished run re-saved with another weight
+            (run it again with the new value) trains nothing more.
         torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
     """
 
@@ -160,6 +168,7 @@ class PPOConfig:
     snapshot_every: int = 50
     torch_threads: int | None = None
     average_decay: float | None = None
+    start_weight: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "action_std", tuple(float(s) for s in self.action_std))
@@ -192,6 +201,9 @@ class PPOConfig:
                                                    and 0.0 < self.average_decay < 1.0):
             raise TrainingError("PPOConfig.average_decay must be None or a float in (0, 1), "
                                 f"got {self.average_decay!r}")
+        if not (isinstance(self.start_weight, (int, float)) and math.isfinite(self.start_weight)
+                and 0.0 <= self.start_weight <= 1.0):
+            raise TrainingError(f"PPOConfig.start_weight must be a number in [0, 1], got {self.start_weight!r}")
         try:
             self.reward()
         except ValueError as exc:
@@ -416,6 +428,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
     net, bc_info = _load_bc(bc_path, config.variant, config.network)
+    start = copy.deepcopy(net) if config.start_weight > 0 else None  # what the saved policy leans back to
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
@@ -432,10 +445,10 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     _finish_setup(model, folder.path, config.sequence_steps)
     rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
     start_done = done
-    done = _iterate(model, env, folder, config, bc_info, rows, done, progress, average)
+    done = _iterate(model, env, folder, config, bc_info, rows, done, progress, average, start)
 
     policy_path = folder.file("policy.ckpt")
-    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {}, average)
+    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {}, average, start)
     return PPOResult(out_dir=folder.path, policy_path=policy_path, model_path=model_path,
                      curve_path=folder.file("curve.csv"), iterations=done, iterations_this_run=done - start_done,
                      timesteps=int(model.num_timesteps), last=rows[-1] if rows else {})
@@ -489,7 +502,7 @@ def _start_average(model, config: PPOConfig):
 
 
 def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-             rows: list[dict[str, float]], done: int, progress: bool, average=None) -> int:
+             rows: list[dict[str, float]], done: int, progress: bool, average=None, start=None) -> int:
     """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
     from tqdm.auto import tqdm
 
@@ -508,7 +521,7 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
             rows.append(row)
             if actor and average is not None:
                 blend_policy_into(average, model.policy, 1.0 - config.average_decay)
-            _log_iteration(model, env, folder, config, bc_info, rows, done, average)
+            _log_iteration(model, env, folder, config, bc_info, rows, done, average, start)
             bar.update(1)
             bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
                             reward=f"{row['mean_episode_reward']:.2f}")
@@ -536,7 +549,7 @@ def _iteration(model, env, config: PPOConfig, stats: _IterationStats, clock: dic
 
 
 def _log_iteration(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-                   rows: list[dict[str, float]], done: int, average=None) -> None:
+                   rows: list[dict[str, float]], done: int, average=None, start=None) -> None:
     """Log the iteration's row, then save the curve, the resume state and (when due) a snapshot."""
     row = rows[-1]
     for k, v in row.items():
@@ -546,7 +559,7 @@ def _log_iteration(model, env, folder: RunFolder, config: PPOConfig, bc_info: di
     _save_resume(folder.file(RESUME_FILE), model, env, config, done, average)
     if config.snapshot_every and done % config.snapshot_every == 0:
         _save_actor(folder.file("snapshots") / f"iter_{done:04d}.ckpt", model, config, folder.identity, bc_info,
-                    done, row, average)
+                    done, row, average, start)
 
 
 def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) -> bool:
@@ -654,12 +667,16 @@ def _row(it: int, model, stats: _IterationStats, clock: dict[str, float], t0: fl
 
 
 def _save_actor(path: Path, model, config: PPOConfig, run: dict[str, Any], bc_info: dict[str, Any],
-                iterations: int, row: dict[str, float], average=None) -> Path:
-    """The actor (or its running average) as an End2Race checkpoint, so BC and PPO policies load the same way."""
+                iterations: int, row: dict[str, float], average=None, start=None) -> Path:
+    """The actor (or its running average, leaning ``start_weight`` back to ``start``) as an End2Race
+    checkpoint, so BC and PPO policies load the same way."""
     from f1tenth_h2h.policies.checkpoint import save_policy
+    from f1tenth_h2h.policies.network import interpolate_networks
     from f1tenth_h2h.policies.sb3_policy import network_from_policy
 
     net = average if average is not None else network_from_policy(model.policy)
+    if start is not None and config.start_weight > 0:
+        net = interpolate_networks(net, start, config.start_weight)
     return save_policy(path, net, info={
         "stage": "ppo", "iterations": iterations, "timesteps": int(model.num_timesteps),
         "seed": config.seed, "ppo_config": config.to_dict(), "n_envs": run["n_envs"],
