@@ -51,7 +51,11 @@ def test_presets_are_complete_and_paper_scale_is_the_papers():
     # the paper method at quick scale: the paper's expert, no noise; ours: our teacher, one DART repeat
     assert (get_preset("quick_paper").expert_kwargs, get_preset("quick_paper").demo_noise_repeats) == ({}, 0)
     assert get_preset("quick").expert_kwargs and get_preset("quick").demo_noise_repeats == 1
-    assert get_preset("quick").dagger_rounds == 1 and get_preset("quick_paper").dagger_rounds == 0
+    assert get_preset("quick").dagger_rounds == 0 == get_preset("quick_paper").dagger_rounds
+    assert get_preset("smoke").dagger_rounds == 1  # the DAgger stage stays exercised end to end
+    # ours leans PPO half way back to its BC start (WiSE-FT); the paper method saves PPO's own weights
+    assert get_preset("quick").ppo.start_weight == 0.5
+    assert get_preset("quick_paper").ppo.start_weight == 0.0 == get_preset("paper").ppo.start_weight
     # the paper's exploration std in the paper method, our smaller one in ours
     assert get_preset("quick_paper").ppo.action_std == (0.05, 0.5) == get_preset("paper").ppo.action_std
     assert get_preset("quick").ppo.action_std == get_preset("quick").ppo_lstm.action_std == (0.015, 0.2)

@@ -161,8 +161,8 @@ PRESETS: dict[str, Preset] = {
         # validated and saved is a running average of the weights; near the other car a steering
         # error toward it weighs 4x (docs/results.md)
         bc=QUICK_BC,
-        # one DAgger round: the BC policy drives, the teacher labels and takes over; BC goes on over both
-        dagger_rounds=1, dagger_bc=dataclasses.replace(QUICK_BC, epochs=8, lr=3e-4),
+        # no DAgger round: with the asymmetric loss it cost 3-11 points, and PPO from the BC stage
+        # does as well as from the round (docs/results.md, seventh and eighth rounds)
         # the transformer costs ~10x the GRU per epoch on a CPU, and no/linear normalisation change
         # little: paper preset only; the LSTM is what the LSTM PPO run starts from
         ablation=("mlp", "lstm"), ablation_epochs=8,
@@ -172,11 +172,13 @@ PRESETS: dict[str, Preset] = {
         # the update on 80-step sequences from the stored states: 2.2x the samples/s; on the policy
         # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1);
         # the saved policy is a running average of the iterates (decay 0.7 an iteration): the same
-        # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread
+        # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread; and it leans
+        # half way back to the BC start in weight space (WiSE-FT): 86.2 / 83.3 on Austin against 84.6 /
+        # 81.4 for PPO's own weights and 81.8 / 80.4 for BC's, with BC's laps kept (eighth round)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
-                      snapshot_every=0, average_decay=0.7),
+                      snapshot_every=0, average_decay=0.7, start_weight=0.5),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
                            shuffle_scenarios=True, variant="lstm", snapshot_every=0),
