@@ -64,6 +64,9 @@ def main() -> None:
                        for name in ("head_to_head", "timed_trials", "unseen_opponent")
                        if (report / f"{name}.md").is_file())
     stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in record.get("stages", {}).items())
+    ppo = info.get("ppo_config", {})
+    lean = (f", its saved weights {1 - ppo['start_weight']:g} PPO's and {ppo['start_weight']:g} the BC start's "
+            "(`start_weight`)") if ppo.get("start_weight") else ""
     card = f"""# Model card: `make_agent("end2race")`
 
 The End2Race GRU policy (850,556 parameters; LiDAR 180 beams + own speed -> steer, speed)
@@ -76,7 +79,7 @@ opponent with no training. Loaded with `torch.load(weights_only=True)`.
 * from: `{_shown(policy)}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
   {'iterations' if info.get('stage') == 'ppo' else 'epochs'})
 * training: demonstrations of our teacher (the lattice expert with `keep_pace`, `side_bias`) and
-  noise-injected repeats on Austin's 720 scenarios, behaviour cloning, RecurrentPPO; see
+  noise-injected repeats on Austin's 720 scenarios, behaviour cloning, RecurrentPPO{lean}; see
   `docs/results.md` for the ablation.
 
 ## Its tables (full scenario grids, from the run's report)

@@ -124,10 +124,10 @@ class PPOConfig:
         start_weight: the saved policy is ``(1 − w)·PPO + w·start`` in weight space, PPO being the
             actor or its running average and start the BC policy it began from (WiSE-FT,
             `f1tenth_h2h.policies.network.interpolate_networks`). The rollouts still use the actor
-            as trained. 0 = PPO's weights (SB3's and the paper's). Measured: half way keeps PPO's
-            head-to-head gains and adds to them, and keeps the start's laps on tracks PPO never
-            drove (docs/results.md, eighth round). A finished run re-saved with another weight
-            (run it again with the new value) trains nothing more.
+            as trained. 0 = PPO's weights (SB3's and the paper's). Measured (docs/results.md, eighth
+            round): for the quick preset's seed, half way is better than either end and keeps the
+            start's laps on tracks PPO never drove; over three seeds it lifts the mean and caps a
+            collapsed run. A finished run run again with another weight is re-saved, not retrained.
         torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
     """
 
