@@ -196,9 +196,14 @@ def interpolate(args: argparse.Namespace) -> None:
     from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
     from f1tenth_h2h.policies.network import interpolate_networks
 
-    policy, info = load_policy(args.policy)
-    start, _ = load_policy(args.start)
-    net = interpolate_networks(policy, start, args.start_weight)
+    from f1tenth_h2h.errors import PolicyError
+
+    try:
+        policy, info = load_policy(args.policy)
+        start, _ = load_policy(args.start)
+        net = interpolate_networks(policy, start, args.start_weight)
+    except PolicyError as err:
+        raise SystemExit(f"interpolate: {err}")
     save_policy(args.out, net, info={**info, "interpolated": {
         "policy": args.policy, "policy_sha256": sha256_file(args.policy), "start": args.start,
         "start_sha256": sha256_file(args.start), "start_weight": args.start_weight}})

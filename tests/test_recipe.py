@@ -124,3 +124,31 @@ def test_ablation_passes_reports_the_pass_geometry_per_cell(tmp_path):
     bad = subprocess.run(cmd[:4] + ["--out", str(out), "--track", "procedural:3", "--cells", "middle:0.5"],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert bad.returncode != 0 and "no cell" in bad.stderr
+
+
+def test_ablation_interpolate_writes_the_weighted_policy_and_names_bad_input(tmp_path):
+    """`ablation_study.py interpolate` saves (1 - w)·policy + w·start and records both files' sha256."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_h2h.fingerprints import sha256_file
+    from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
+    from f1tenth_h2h.policies.network import End2RaceNet, variant_config
+
+    torch.manual_seed(0)
+    start = save_policy(tmp_path / "start.ckpt", End2RaceNet(variant_config("gru")), info={"stage": "bc"})
+    torch.manual_seed(1)
+    tuned = save_policy(tmp_path / "ppo.ckpt", End2RaceNet(variant_config("gru")), info={"stage": "ppo"})
+    out = tmp_path / "half.ckpt"
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "interpolate", str(out), str(tuned), str(start),
+           "--start-weight", "0.25"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    got, info = load_policy(out)
+    a, b = load_policy(tuned)[0].state_dict(), load_policy(start)[0].state_dict()
+    for k, v in got.state_dict().items():
+        torch.testing.assert_close(v, 0.75 * a[k] + 0.25 * b[k])
+    assert info["stage"] == "ppo" and info["interpolated"]["start_weight"] == 0.25
+    assert info["interpolated"]["start_sha256"] == sha256_file(start)
+    lstm = save_policy(tmp_path / "lstm.ckpt", End2RaceNet(variant_config("lstm")))
+    bad = subprocess.run(cmd[:3] + [str(out), str(tuned), str(lstm)], capture_output=True, text=True, timeout=120,
+                         cwd=ROOT)
+    assert bad.returncode != 0 and "interpolate:" in bad.stderr and "architectures" in bad.stderr
