@@ -484,3 +484,28 @@ def test_start_weight_leans_the_saved_policy_back_to_its_start(gru_ckpt, scenari
     for bad in (-0.1, 1.5, float("nan"), "half"):
         with pytest.raises(TrainingError, match="start_weight"):
             PPOConfig(start_weight=bad)
+
+
+def test_anchor_weight_pulls_the_actor_itself_back_to_its_start(gru_ckpt, scenario_file, tmp_path):
+    """``anchor_weight``: after each actor update the actor moves that far back toward the BC start, so
+    at 1 it is the start again (and the later rollouts drive it), while the first rollout is the plain run's."""
+    def cfg(**kw):
+        return _config(scenario_file, **{"iterations": 2, "lr": 1e-3, **kw})
+
+    plain = finetune_ppo(gru_ckpt, tmp_path / "plain", cfg(), progress=False)
+    held = finetune_ppo(gru_ckpt, tmp_path / "held", cfg(anchor_weight=1.0), progress=False)
+    first_plain, first_held = _untimed(read_curve_rows(plain.curve_path)), _untimed(read_curve_rows(held.curve_path))
+    assert first_held[0] == first_plain[0]
+    start = load_policy(gru_ckpt)[0].state_dict()
+    got = load_policy(held.policy_path)[0].state_dict()
+    assert all(torch.equal(got[k], start[k]) for k in start)
+    moved = load_policy(plain.policy_path)[0].state_dict()
+    assert not all(torch.equal(moved[k], start[k]) for k in start)  # without the anchor the run moved
+
+    half = finetune_ppo(gru_ckpt, tmp_path / "half", cfg(anchor_weight=0.5, iterations=1), progress=False)
+    one = finetune_ppo(gru_ckpt, tmp_path / "one", cfg(iterations=1), progress=False)
+    a, b = load_policy(one.policy_path)[0].state_dict(), load_policy(half.policy_path)[0].state_dict()
+    for k in start:  # one update, then half way back
+        torch.testing.assert_close(b[k], 0.5 * a[k] + 0.5 * start[k], rtol=1e-5, atol=1e-6)
+    with pytest.raises(TrainingError, match="anchor_weight"):
+        PPOConfig(anchor_weight=-0.2)

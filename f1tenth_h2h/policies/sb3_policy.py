@@ -232,14 +232,27 @@ def network_from_policy(policy: End2RacePolicy) -> End2RaceNet:
     return net.eval()
 
 
+def _lerp_actor(policy: End2RacePolicy, net: End2RaceNet, weight: float, move_policy: bool) -> None:
+    """Move one side's actor weights ``weight`` of the way toward the other's, in place."""
+    with th.no_grad():
+        for policy_part, net_part in _pairs(policy, net):
+            for mine, theirs in zip(policy_part.parameters(), net_part.parameters()):
+                moved, target = (mine, theirs) if move_policy else (theirs, mine)
+                moved.lerp_(target.detach().to(moved.device), weight)
+
+
 def blend_policy_into(net: End2RaceNet, policy: End2RacePolicy, weight: float) -> End2RaceNet:
     """Move ``net``'s weights ``weight`` of the way toward the policy actor's, in place: one step
     of a running average of PPO's iterates (`PPOConfig.average_decay`)."""
-    with th.no_grad():
-        for policy_part, net_part in _pairs(policy, net):
-            for averaged, current in zip(net_part.parameters(), policy_part.parameters()):
-                averaged.lerp_(current.detach().to(averaged.device), weight)
+    _lerp_actor(policy, net, weight, move_policy=False)
     return net
+
+
+def pull_policy_toward(policy: End2RacePolicy, net: End2RaceNet, weight: float) -> End2RacePolicy:
+    """Move the policy actor's weights ``weight`` of the way toward ``net``'s, in place: a step back
+    toward the start in weight space (`PPOConfig.anchor_weight`). The value head and ``log_std`` stay."""
+    _lerp_actor(policy, net, weight, move_policy=True)
+    return policy
 
 
 def recurrent_ppo_from_network(net: End2RaceNet, env: Any, critic: str = "shared",

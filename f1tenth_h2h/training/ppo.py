@@ -128,6 +128,9 @@ class PPOConfig:
             round): for the quick preset's seed, half way is better than either end and keeps the
             start's laps on tracks PPO never drove; over three seeds it lifts the mean and caps a
             collapsed run. A finished run run again with another weight is re-saved, not retrained.
+        anchor_weight: after every iteration that trains the actor, the actor itself moves this
+            fraction of the way back to the BC start in weight space, so the rollouts too stay near
+            it (a soft trust region around the start; 0 = none, SB3's and the paper's).
         torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
     """
 
@@ -169,6 +172,7 @@ class PPOConfig:
     torch_threads: int | None = None
     average_decay: float | None = None
     start_weight: float = 0.0
+    anchor_weight: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "action_std", tuple(float(s) for s in self.action_std))
@@ -201,9 +205,10 @@ class PPOConfig:
                                                    and 0.0 < self.average_decay < 1.0):
             raise TrainingError("PPOConfig.average_decay must be None or a float in (0, 1), "
                                 f"got {self.average_decay!r}")
-        if not (isinstance(self.start_weight, (int, float)) and math.isfinite(self.start_weight)
-                and 0.0 <= self.start_weight <= 1.0):
-            raise TrainingError(f"PPOConfig.start_weight must be a number in [0, 1], got {self.start_weight!r}")
+        for name in ("start_weight", "anchor_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise TrainingError(f"PPOConfig.{name} must be a number in [0, 1], got {value!r}")
         try:
             self.reward()
         except ValueError as exc:
@@ -428,7 +433,8 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
     net, bc_info = _load_bc(bc_path, config.variant, config.network)
-    start = copy.deepcopy(net) if config.start_weight > 0 else None  # what the saved policy leans back to
+    # what the saved policy leans back to, and the actor is pulled back to
+    start = copy.deepcopy(net) if config.start_weight > 0 or config.anchor_weight > 0 else None
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
@@ -506,7 +512,7 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
     """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
     from tqdm.auto import tqdm
 
-    from f1tenth_h2h.policies.sb3_policy import blend_policy_into
+    from f1tenth_h2h.policies.sb3_policy import blend_policy_into, pull_policy_toward
 
     stats = _IterationStats(env.num_envs, config.align_episodes)
     clock: dict[str, float] = {}
@@ -519,6 +525,8 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
             actor = _actor_trains(config, rows, done - 1)
             row = _iteration(model, env, config, stats, clock, callback, actor, done)
             rows.append(row)
+            if actor and config.anchor_weight > 0:
+                pull_policy_toward(model.policy, start, config.anchor_weight)
             if actor and average is not None:
                 blend_policy_into(average, model.policy, 1.0 - config.average_decay)
             _log_iteration(model, env, folder, config, bc_info, rows, done, average, start)
