@@ -130,7 +130,9 @@ class PPOConfig:
             collapsed run. A finished run run again with another weight is re-saved, not retrained.
         anchor_weight: after every iteration that trains the actor, the actor itself moves this
             fraction of the way back to the BC start in weight space, so the rollouts too stay near
-            it (a soft trust region around the start; 0 = none, SB3's and the paper's).
+            it (a soft trust region around the start; 0 = none, SB3's and the paper's). Measured at
+            0.1 (docs/results.md, eighth round): three seeds within 1.5 points of Austin safety (mean
+            83.0) where the quick preset's PPO spans 10.9 (mean 81.6); the best seed is lower.
         torch_threads: ``torch.set_num_threads`` for the run (``None`` = leave it).
     """
 
