@@ -192,11 +192,10 @@ def passes(args: argparse.Namespace) -> None:
 
 def interpolate(args: argparse.Namespace) -> None:
     """``(1 − w)·policy + w·start`` in weight space, saved as a checkpoint that records both."""
+    from f1tenth_h2h.errors import PolicyError
     from f1tenth_h2h.fingerprints import sha256_file
     from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
     from f1tenth_h2h.policies.network import interpolate_networks
-
-    from f1tenth_h2h.errors import PolicyError
 
     try:
         policy, info = load_policy(args.policy)

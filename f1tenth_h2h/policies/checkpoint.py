@@ -82,9 +82,9 @@ def load_policy(path: str | os.PathLike, expect: str | NetworkConfig | None = No
     except (TypeError, ValueError, KeyError, AttributeError, PolicyError) as err:
         raise PolicyError(f"{path}: bad network config in checkpoint: {err}") from err
     if expect is not None:
-        wanted = variant_config(expect)
-        diff = {k: (v, getattr(wanted, k)) for k, v in config.to_dict().items()
-                if k != "mask_p" and v != getattr(wanted, k)}
+        wanted = variant_config(expect).architecture()
+        diff = {k: (v, getattr(wanted, k)) for k, v in config.architecture().to_dict().items()
+                if v != getattr(wanted, k)}
         if diff:
             detail = ", ".join(f"{k}={a!r} (expected {b!r})" for k, (a, b) in diff.items())
             raise PolicyError(f"{path} holds another End2Race architecture: {detail}")

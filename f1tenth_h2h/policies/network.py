@@ -110,6 +110,11 @@ class NetworkConfig:
         """Width of the encoder's output (210 for the paper)."""
         return self.n_beams + self.speed_dim
 
+    def architecture(self) -> "NetworkConfig":
+        """The config without its training-only option (``mask_p``): what two networks must
+        share for their weights to be swapped, averaged or interpolated."""
+        return replace(self, mask_p=0.0)
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
@@ -350,13 +355,18 @@ def interpolate_networks(start: End2RaceNet, end: End2RaceNet, weight: float) ->
     """
     if not (isinstance(weight, (int, float)) and math.isfinite(weight) and 0.0 <= weight <= 1.0):
         raise PolicyError(f"interpolation weight must be a number in [0, 1], got {weight!r}")
-    if replace(start.config, mask_p=0.0) != replace(end.config, mask_p=0.0):
+    if start.config.architecture() != end.config.architecture():
         raise PolicyError(f"cannot interpolate networks of different architectures: {start.config} and {end.config}")
-    out = copy.deepcopy(start)
+    return lerp_parameters_(copy.deepcopy(start), end, float(weight))
+
+
+def lerp_parameters_(moved: nn.Module, toward: nn.Module, weight: float) -> nn.Module:
+    """Move ``moved``'s parameters ``weight`` of the way toward ``toward``'s (same layout), in
+    place: the one step behind weight averages, interpolations and anchors."""
     with torch.no_grad():
-        for mine, theirs in zip(out.parameters(), end.parameters()):
-            mine.lerp_(theirs.detach().to(mine.device), float(weight))
-    return out
+        for mine, theirs in zip(moved.parameters(), toward.parameters()):
+            mine.lerp_(theirs.detach().to(mine.device), weight)
+    return moved
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -30,7 +30,6 @@ Critic (``critic=`` option):
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any
 
 import torch as th
@@ -40,7 +39,13 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from f1tenth_h2h.errors import PolicyError
-from f1tenth_h2h.policies.network import End2RaceNet, MixtureHead, NetworkConfig, ObservationEncoder
+from f1tenth_h2h.policies.network import (
+    End2RaceNet,
+    MixtureHead,
+    NetworkConfig,
+    ObservationEncoder,
+    lerp_parameters_,
+)
 
 SUPPORTED_CORES = ("gru", "lstm")
 CRITICS = ("shared", "separate")
@@ -73,7 +78,7 @@ class End2RaceFeatures(BaseFeaturesExtractor):
     """The End2Race `ObservationEncoder` (speed mask off) as an SB3 features extractor."""
 
     def __init__(self, observation_space: spaces.Space, network: dict[str, Any]) -> None:
-        config = replace(NetworkConfig.from_dict(network), mask_p=0.0)
+        config = NetworkConfig.from_dict(network).architecture()
         shape = getattr(observation_space, "shape", None)
         if shape != (config.input_dim,):
             raise PolicyError(f"End2Race policy needs a flat Box observation of {config.n_beams} ranges + speed "
@@ -195,8 +200,7 @@ def _pairs(policy: End2RacePolicy, net: End2RaceNet) -> list[tuple[nn.Module, nn
     """(policy module, network module) pairs holding the same weights."""
     if not isinstance(policy, End2RacePolicy):
         raise PolicyError(f"expected an End2RacePolicy, got {type(policy).__name__}")
-    ours = replace(policy.network_config, mask_p=0.0)
-    if replace(net.config, mask_p=0.0) != ours:
+    if net.config.architecture() != policy.network_config.architecture():
         raise PolicyError(f"network config {net.config} does not match the policy's {policy.network_config}")
     return [
         (policy.features_extractor.encoder, net.encoder),
@@ -232,26 +236,19 @@ def network_from_policy(policy: End2RacePolicy) -> End2RaceNet:
     return net.eval()
 
 
-def _lerp_actor(policy: End2RacePolicy, net: End2RaceNet, weight: float, move_policy: bool) -> None:
-    """Move one side's actor weights ``weight`` of the way toward the other's, in place."""
-    with th.no_grad():
-        for policy_part, net_part in _pairs(policy, net):
-            for mine, theirs in zip(policy_part.parameters(), net_part.parameters()):
-                moved, target = (mine, theirs) if move_policy else (theirs, mine)
-                moved.lerp_(target.detach().to(moved.device), weight)
-
-
 def blend_policy_into(net: End2RaceNet, policy: End2RacePolicy, weight: float) -> End2RaceNet:
     """Move ``net``'s weights ``weight`` of the way toward the policy actor's, in place: one step
     of a running average of PPO's iterates (`PPOConfig.average_decay`)."""
-    _lerp_actor(policy, net, weight, move_policy=False)
+    for policy_part, net_part in _pairs(policy, net):
+        lerp_parameters_(net_part, policy_part, weight)
     return net
 
 
 def pull_policy_toward(policy: End2RacePolicy, net: End2RaceNet, weight: float) -> End2RacePolicy:
     """Move the policy actor's weights ``weight`` of the way toward ``net``'s, in place: a step back
     toward the start in weight space (`PPOConfig.anchor_weight`). The value head and ``log_std`` stay."""
-    _lerp_actor(policy, net, weight, move_policy=True)
+    for policy_part, net_part in _pairs(policy, net):
+        lerp_parameters_(policy_part, net_part, weight)
     return policy
 
 

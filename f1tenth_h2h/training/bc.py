@@ -38,7 +38,7 @@ import torch
 from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
-from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, variant_config
+from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, lerp_parameters_, variant_config
 from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
 from f1tenth_h2h.training.windows import episode_windows, gather_windows, window_forward
 from f1tenth_h2h.training.runs import (RunFolder, config_differences, config_from_dict, resolve_device, with_defaults,
@@ -567,9 +567,7 @@ class _Run:
         return self.average if self.average is not None else self.net
 
     def update_average(self, decay: float) -> None:
-        with torch.no_grad():
-            for mine, theirs in zip(self.average.parameters(), self.net.parameters()):
-                mine.lerp_(theirs, 1.0 - decay)
+        lerp_parameters_(self.average, self.net, 1.0 - decay)
 
 
 def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run:

@@ -23,8 +23,8 @@ from typing import Any, Callable, Generator, Sequence
 import numpy as np
 
 from f1tenth_h2h.fingerprints import jsonable, sha256_file, short_hash
-from f1tenth_h2h.workers import explain_broken_pool, process_pool
 from f1tenth_h2h.observations import in_ego_frame
+from f1tenth_h2h.workers import explain_broken_pool, process_pool
 from f1tenth_h2h.training.dataset import (
     FORMAT_NAME,
     FORMAT_VERSION,
