@@ -27,6 +27,8 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     # 4c. a PPO policy leaning back toward its start in weight space (what PPOConfig.start_weight saves)
     python recipes/ablation_study.py interpolate runs/abl/ppo_half.ckpt runs/abl/ppo_ours/policy.ckpt \
         runs/abl/bc_T_dag1/policy.ckpt --start-weight 0.5
+    # 4d. the mean of several PPO seeds in weight space (a model soup)
+    python recipes/ablation_study.py soup runs/abl/ppo_soup.ckpt runs/abl/ppo_s0/policy.ckpt runs/abl/ppo_s1/policy.ckpt
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
 
@@ -209,6 +211,18 @@ def interpolate(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}: {1 - args.start_weight:g} x {args.policy} + {args.start_weight:g} x {args.start}")
 
 
+def soup(args: argparse.Namespace) -> None:
+    """The uniform mean of several policies in weight space, saved as a checkpoint that records them."""
+    from f1tenth_h2h.errors import PolicyError
+    from f1tenth_h2h.policies.checkpoint import save_soup
+
+    try:
+        save_soup(args.out, args.policies)
+    except PolicyError as err:
+        raise SystemExit(f"soup: {err}")
+    print(f"wrote {args.out}: the mean of {len(args.policies)} policies")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -253,6 +267,9 @@ def main() -> None:
     i.add_argument("policy", help="the fine-tuned .ckpt")
     i.add_argument("start", help="the .ckpt it started from")
     i.add_argument("--start-weight", type=float, default=0.5, help="w in (1 - w)·policy + w·start")
+    s = sub.add_parser("soup", help="the mean of several policies in weight space (a model soup of PPO seeds)")
+    s.add_argument("out", help="the .ckpt to write")
+    s.add_argument("policies", nargs="+", help="the .ckpt files to average (one architecture)")
     e = sub.add_parser("eval", help="a table row: the full Austin grid and one lap per track")
     e.add_argument("agent", help="a .ckpt or an agent name")
     e.add_argument("--kwargs", default="{}", help="agent options, JSON")
@@ -269,7 +286,7 @@ def main() -> None:
     g.add_argument("--every", type=int, default=4, help="every Nth scenario of a cell (80 each)")
     args = p.parse_args()
     {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "select": select,
-     "interpolate": interpolate, "eval": evaluate_row,
+     "interpolate": interpolate, "soup": soup, "eval": evaluate_row,
      "passes": passes}[args.command](args)
 
 

@@ -14,6 +14,7 @@ from f1tenth_h2h.policies.network import (  # noqa: E402
     End2RaceNet,
     NetworkConfig,
     ObservationEncoder,
+    average_networks,
     count_parameters,
     interpolate_networks,
     variant_config,
@@ -133,6 +134,21 @@ def test_non_checkpoints_are_refused(tmp_path):
         load_policy(tmp_path / "other.ckpt")
 
 
+def test_average_networks_is_the_uniform_mean_of_the_weights():
+    torch.manual_seed(0)
+    nets = [End2RaceNet() for _ in range(3)]
+    soup = average_networks(nets)
+    for x, *members in zip(soup.parameters(), *(n.parameters() for n in nets)):
+        torch.testing.assert_close(x, sum(members) / 3)
+    alone = average_networks(nets[:1])
+    assert all(torch.equal(x, y) for x, y in zip(alone.parameters(), nets[0].parameters()))
+    assert next(alone.parameters()).data_ptr() != next(nets[0].parameters()).data_ptr()  # a new network
+    with pytest.raises(PolicyError, match="architectures"):
+        average_networks([nets[0], End2RaceNet(variant_config("lstm"))])
+    with pytest.raises(PolicyError, match="at least one"):
+        average_networks([])
+
+
 def test_interpolate_networks_is_a_straight_line_in_weight_space():
     torch.manual_seed(0)
     a, b = End2RaceNet(), End2RaceNet()
@@ -146,6 +162,6 @@ def test_interpolate_networks_is_a_straight_line_in_weight_space():
     assert not torch.equal(next(a.parameters()), next(mid.parameters()))
     with pytest.raises(PolicyError, match="architectures"):
         interpolate_networks(a, End2RaceNet(variant_config("lstm")), 0.5)
-    for bad in (-0.5, 2.0, math.nan):
+    for bad in (-0.5, 2.0, math.nan, True):
         with pytest.raises(PolicyError, match="weight"):
             interpolate_networks(a, b, bad)

@@ -481,7 +481,7 @@ def test_start_weight_leans_the_saved_policy_back_to_its_start(gru_ckpt, scenari
     resaved = load_policy(again.policy_path)[0].state_dict()
     assert all(torch.equal(resaved[k], start[k]) for k in start)
 
-    for bad in (-0.1, 1.5, float("nan"), "half"):
+    for bad in (-0.1, 1.5, float("nan"), "half", True):
         with pytest.raises(TrainingError, match="start_weight"):
             PPOConfig(start_weight=bad)
 
@@ -509,3 +509,29 @@ def test_anchor_weight_pulls_the_actor_itself_back_to_its_start(gru_ckpt, scenar
         torch.testing.assert_close(b[k], 0.5 * a[k] + 0.5 * start[k], rtol=1e-5, atol=1e-6)
     with pytest.raises(TrainingError, match="anchor_weight"):
         PPOConfig(anchor_weight=-0.2)
+
+
+def test_the_ppo_stage_with_several_seeds_saves_the_mean_of_their_policies(gru_ckpt, scenario_file, tmp_path):
+    """``Preset.ppo_seeds``: one PPO run per seed beside each other, the final policy their model soup."""
+    import shutil
+
+    from f1tenth_h2h.fingerprints import sha256_file
+    from f1tenth_h2h.training.pipeline import RunPaths, get_preset, ppo_curves, stage_ppo
+
+    paths = RunPaths(tmp_path / "run")
+    (paths.bc("gru")).mkdir(parents=True)
+    shutil.copyfile(gru_ckpt, paths.bc("gru") / "policy.ckpt")
+    preset = dataclasses.replace(get_preset("smoke"), dagger_rounds=0, ppo_lstm=None, ppo_seeds=2,
+                                 ppo=_config(scenario_file, iterations=1, lr=1e-3))
+    stage_ppo(preset, paths, progress=False)
+    members = [paths.ppo_seed(s) / "policy.ckpt" for s in (3, 4)]  # _config's seed is 3
+    got, info = load_policy(paths.ppo("gru") / "policy.ckpt")
+    a, b = (load_policy(m)[0].state_dict() for m in members)
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # two seeds, two policies
+    for k, v in got.state_dict().items():
+        torch.testing.assert_close(v, (a[k] + b[k]) / 2)
+    assert info["seeds"] == [3, 4] and [m["sha256"] for m in info["soup"]] == [sha256_file(m) for m in members]
+    assert list(ppo_curves(preset, paths)) == ["PPO gru seed 3", "PPO gru seed 4"]
+    for bad in (0, 1.5, True):
+        with pytest.raises(TrainingError, match="ppo_seeds"):
+            dataclasses.replace(preset, ppo_seeds=bad)

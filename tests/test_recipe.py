@@ -152,3 +152,29 @@ def test_ablation_interpolate_writes_the_weighted_policy_and_names_bad_input(tmp
     bad = subprocess.run(cmd[:3] + [str(out), str(tuned), str(lstm)], capture_output=True, text=True, timeout=120,
                          cwd=ROOT)
     assert bad.returncode != 0 and "interpolate:" in bad.stderr and "architectures" in bad.stderr
+
+
+def test_ablation_soup_writes_the_mean_policy_and_names_bad_input(tmp_path):
+    """`ablation_study.py soup` saves the uniform mean of its policies and records each file's sha256."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_h2h.fingerprints import sha256_file
+    from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
+    from f1tenth_h2h.policies.network import End2RaceNet, variant_config
+
+    paths = []
+    for seed in range(3):
+        torch.manual_seed(seed)
+        paths.append(save_policy(tmp_path / f"ppo_s{seed}.ckpt", End2RaceNet(variant_config("gru")),
+                                 info={"stage": "ppo"}))
+    out = tmp_path / "soup.ckpt"
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "soup", str(out), *map(str, paths)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    got, info = load_policy(out)
+    members = [load_policy(p)[0] for p in paths]
+    for name, x in got.named_parameters():
+        torch.testing.assert_close(x, sum(dict(m.named_parameters())[name] for m in members) / 3)
+    assert info["stage"] == "ppo" and [m["sha256"] for m in info["soup"]] == [sha256_file(p) for p in paths]
+    lstm = save_policy(tmp_path / "lstm.ckpt", End2RaceNet(variant_config("lstm")))
+    bad = subprocess.run(cmd[:4] + [str(paths[0]), str(lstm)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert bad.returncode != 0 and "soup:" in bad.stderr and "architectures" in bad.stderr

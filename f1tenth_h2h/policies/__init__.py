@@ -13,6 +13,7 @@ _LAZY = {
     "variant_config": "f1tenth_h2h.policies.network",
     "count_parameters": "f1tenth_h2h.policies.network",
     "interpolate_networks": "f1tenth_h2h.policies.network",
+    "average_networks": "f1tenth_h2h.policies.network",
     "lerp_parameters_": "f1tenth_h2h.policies.network",
     "save_policy": "f1tenth_h2h.policies.checkpoint",
     "load_policy": "f1tenth_h2h.policies.checkpoint",

@@ -16,7 +16,8 @@ import torch
 
 from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.errors import PolicyError
-from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, variant_config
+from f1tenth_h2h.fingerprints import sha256_file
+from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, average_networks, variant_config
 
 FORMAT = "f1tenth_h2h.end2race"
 VERSION = 1
@@ -98,3 +99,15 @@ def load_policy(path: str | os.PathLike, expect: str | NetworkConfig | None = No
                           f"(missing {missing[:3]}, unexpected {extra[:3]}, wrong shape {bad[:3]})")
     net.load_state_dict(doc["state_dict"])
     return net.to(map_location).eval(), dict(doc.get("info", {}))
+
+
+def save_soup(path: str | os.PathLike, members: list[str | os.PathLike], info: dict[str, Any] | None = None) -> Path:
+    """Write the mean of ``members``' weights (a model soup, `average_networks`) to ``path``.
+
+    The checkpoint keeps the first member's ``info`` (updated with ``info``) and records every
+    member's path and sha256 under ``"soup"``, so the average can be traced to its parts.
+    """
+    loaded = [load_policy(member) for member in members]
+    net = average_networks([policy for policy, _ in loaded])
+    record = [{"policy": str(member), "sha256": sha256_file(member)} for member in members]
+    return save_policy(path, net, info={**loaded[0][1], **dict(info or {}), "soup": record})

@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -353,11 +354,32 @@ def interpolate_networks(start: End2RaceNet, end: End2RaceNet, weight: float) ->
     not; the two must share an architecture. Buffers (the LiDAR normalisation) are
     ``start``'s.
     """
-    if not (isinstance(weight, (int, float)) and math.isfinite(weight) and 0.0 <= weight <= 1.0):
+    if isinstance(weight, bool) or not (isinstance(weight, (int, float)) and math.isfinite(weight)
+                                        and 0.0 <= weight <= 1.0):
         raise PolicyError(f"interpolation weight must be a number in [0, 1], got {weight!r}")
     if start.config.architecture() != end.config.architecture():
         raise PolicyError(f"cannot interpolate networks of different architectures: {start.config} and {end.config}")
     return lerp_parameters_(copy.deepcopy(start), end, float(weight))
+
+
+def average_networks(networks: Sequence[End2RaceNet]) -> End2RaceNet:
+    """A new network whose parameters are the uniform mean of ``networks``' (a model soup).
+
+    Fine-tuning runs from one start (PPO seeds) usually stay in one basin of the loss, so
+    their mean is a policy too, and it averages out what each seed's rollouts happened to
+    teach it. All must share an architecture; buffers are the first network's.
+    """
+    networks = list(networks)
+    if not networks:
+        raise PolicyError("average_networks needs at least one network")
+    first = networks[0]
+    for other in networks[1:]:
+        if other.config.architecture() != first.config.architecture():
+            raise PolicyError(f"cannot average networks of different architectures: {first.config} and {other.config}")
+    soup = copy.deepcopy(first)
+    for k, other in enumerate(networks[1:], start=2):
+        lerp_parameters_(soup, other, 1.0 / k)  # the running mean of the first k
+    return soup
 
 
 def lerp_parameters_(moved: nn.Module, toward: nn.Module, weight: float) -> nn.Module:

@@ -12,7 +12,9 @@ stages, redoes nothing already done. A run folder::
     bc/gru/           train_bc output (policy.ckpt, curve.csv, last.pt, tb/)
     ablation/<v>/     the ablation variants' train_bc outputs (and a GRU row of their epoch
                       count when that differs from the main BC run's)
-    ppo/<core>/       finetune_ppo output (policy.ckpt, curve.csv, last.pt, tb/)
+    ppo/<core>/       finetune_ppo output (policy.ckpt, curve.csv, last.pt, tb/); with several
+                      GRU seeds, one such folder per seed in ppo/gru/seed_<s>/ and their
+                      mean in ppo/gru/policy.ckpt
     report/           tables (.md/.csv/.json), figures, overtake.gif, results.md
 
 Presets: ``smoke`` (seconds: CI's end-to-end check), ``quick`` (a 2-core CPU in under an
@@ -69,6 +71,10 @@ class Preset:
         ablation_epochs: BC epochs of the ablation variants (None = ``bc.epochs``); when it
             differs, a GRU is trained at that count too, so the table compares like with like.
         ppo: PPO settings of the GRU run; ``ppo_lstm``: of the LSTM run (None = skip it).
+        ppo_seeds: GRU PPO runs from the BC stage, seeded ``ppo.seed``, ``ppo.seed + 1``, …;
+            with more than one, each runs in ``ppo/gru/seed_<s>/`` and ``ppo/gru/policy.ckpt``
+            is the mean of their policies in weight space (a model soup: what one seed's
+            rollouts happened to teach it averages out).
         eval_limit: scenarios per track of the 720-grids (0 = all); ``unseen_limit``:
             of the 240 Follow-the-Gap sets.
         eval_tracks, unseen_tracks: tracks of Tables I-II and of Table III.
@@ -96,6 +102,7 @@ class Preset:
     ablation_epochs: int | None = None
     ppo: PPOConfig = field(default_factory=PPOConfig)
     ppo_lstm: PPOConfig | None = field(default_factory=lambda: PPOConfig(variant="lstm"))
+    ppo_seeds: int = 1
     eval_limit: int = 0
     unseen_limit: int = 0
     eval_tracks: tuple[str, ...] = PAPER_TRACKS
@@ -105,6 +112,10 @@ class Preset:
                                                      "Follow-the-Gap": "follow_the_gap"})
     trajectory_figures: int = 4
     gif: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.ppo_seeds, bool) or not isinstance(self.ppo_seeds, int) or self.ppo_seeds < 1:
+            raise TrainingError(f"Preset.ppo_seeds must be an integer >= 1, got {self.ppo_seeds!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -239,6 +250,10 @@ class RunPaths:
     def ppo(self, core: str = "gru") -> Path:
         return self.root / "ppo" / core
 
+    def ppo_seed(self, seed: int) -> Path:
+        """One GRU PPO run of a preset with several seeds (``Preset.ppo_seeds``)."""
+        return self.ppo("gru") / f"seed_{seed}"
+
     @property
     def report(self) -> Path:
         return self.root / "report"
@@ -351,22 +366,40 @@ def stage_ablation(preset: Preset, paths: RunPaths, *, progress: bool = True, **
 
 
 def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: Any) -> dict[str, Any]:
-    """RecurrentPPO fine-tuning from the GRU BC policy (and the LSTM one)."""
+    """RecurrentPPO fine-tuning from the GRU BC policy (one run per seed, averaged) and the LSTM one."""
+    from f1tenth_h2h.policies.checkpoint import save_soup
     from f1tenth_h2h.training.ppo import finetune_ppo
 
     network = dict(preset.bc.network)  # the head options the BC networks were trained with
-    runs = {"gru": (dataclasses.replace(preset.ppo, variant="gru", network=network), final_bc(preset, paths))}
+    gru = dataclasses.replace(preset.ppo, variant="gru", network=network)
+    runs = {"gru": (gru, final_bc(preset, paths), paths.ppo("gru"))}
+    if preset.ppo_seeds > 1:
+        seeds = [gru.seed + k for k in range(preset.ppo_seeds)]
+        runs = {f"gru seed {s}": (dataclasses.replace(gru, seed=s), final_bc(preset, paths), paths.ppo_seed(s))
+                for s in seeds}
     if preset.ppo_lstm is not None:
         runs["lstm"] = (dataclasses.replace(preset.ppo_lstm, variant="lstm", network=network),
-                        ablation_checkpoint(preset, paths, "lstm"))
+                        ablation_checkpoint(preset, paths, "lstm"), paths.ppo("lstm"))
     out = {}
-    for core, (config, start) in runs.items():
+    for name, (config, start, folder) in runs.items():
         if not start.is_file():
-            raise TrainingError(f"PPO ({core}) starts from {start}, which does not exist; run the "
-                                f"{'bc' if core == 'gru' else 'ablation'} stage first")
-        r = finetune_ppo(start, paths.ppo(core), config, progress=progress)
-        out[core] = {"iterations": r.iterations, "timesteps": r.timesteps, "last": r.last}
+            raise TrainingError(f"PPO ({name}) starts from {start}, which does not exist; run the "
+                                f"{'ablation' if name == 'lstm' else 'bc'} stage first")
+        r = finetune_ppo(start, folder, config, progress=progress)
+        out[name] = {"iterations": r.iterations, "timesteps": r.timesteps, "last": r.last}
+    if preset.ppo_seeds > 1:  # the final GRU policy: the mean of the seeds' (rewritten, it is cheap)
+        members = [paths.ppo_seed(s) / "policy.ckpt" for s in seeds]
+        save_soup(paths.ppo("gru") / "policy.ckpt", members, info={"seeds": seeds})
+        out["gru"] = {"soup_of": [str(m) for m in members]}
     return out
+
+
+def ppo_curves(preset: Preset, paths: RunPaths) -> dict[str, Path]:
+    """The PPO training curves of a run: per GRU seed when it has several, and the LSTM's."""
+    gru = ({f"PPO gru seed {s}": paths.ppo_seed(s) / "curve.csv"
+            for s in range(preset.ppo.seed, preset.ppo.seed + preset.ppo_seeds)}
+           if preset.ppo_seeds > 1 else {"PPO gru": paths.ppo("gru") / "curve.csv"})
+    return {k: v for k, v in {**gru, "PPO lstm": paths.ppo("lstm") / "curve.csv"}.items() if v.is_file()}
 
 
 COMPARE_LABELS = ("BC (paper method)", "PPO (paper method)")
@@ -426,7 +459,7 @@ def stage_evaluate(preset: Preset, paths: RunPaths, *, workers: int = 2, progres
     figures: dict[str, Any] = {"Training curves (paper Fig. 5)": report.plot_training_curves(
         {"BC gru": paths.bc("gru") / "curve.csv",
          **{f"BC {v} (ablation)": paths.ablation(v) / "curve.csv" for v in ablation_variants(preset)}},
-        {f"PPO {c}": paths.ppo(c) / "curve.csv" for c in ("gru", "lstm") if (paths.ppo(c) / "curve.csv").is_file()},
+        ppo_curves(preset, paths),
         out / "training_curves.png")}
     grid, _ = track_scenarios(ablation_track, "grid")
     hardest = [sc for sc in grid if sc.r_opp == "center" and abs(sc.alpha_opp - 0.8) < 1e-9]

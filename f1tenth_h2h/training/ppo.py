@@ -209,7 +209,8 @@ class PPOConfig:
                                 f"got {self.average_decay!r}")
         for name in ("start_weight", "anchor_weight"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                               and 0.0 <= value <= 1.0):
                 raise TrainingError(f"PPOConfig.{name} must be a number in [0, 1], got {value!r}")
         try:
             self.reward()
