@@ -74,6 +74,17 @@ def test_toward_weight_trains_and_refuses_a_mixture_head(dataset_dir, tmp_path):
         BCConfig(toward_weight=0.0)
 
 
+@pytest.mark.parametrize("windows", [{}, {"chunk_steps": 20, "burn_in": 10}])
+def test_mirror_trains_on_mirror_images_and_validates_on_the_data(dataset_dir, tmp_path, windows):
+    res = train_bc(dataset_dir, tmp_path / "m", _cfg(epochs=1, mirror=0.5, toward_weight=4.0, **windows),
+                   progress=False)
+    plain = train_bc(dataset_dir, tmp_path / "p", _cfg(epochs=1, toward_weight=4.0, **windows), progress=False)
+    assert math.isfinite(res.final_train_loss) and res.final_train_loss != plain.final_train_loss
+    again = train_bc(dataset_dir, tmp_path / "m2", _cfg(epochs=1, mirror=0.5, toward_weight=4.0, **windows),
+                     progress=False)
+    assert again.final_train_loss == res.final_train_loss  # the draws are seeded
+
+
 def test_near_weight_trains_on_weighted_steps(dataset_dir, tmp_path):
     res = train_bc(dataset_dir, tmp_path / "w", _cfg(epochs=1, near_weight=5.0, near_distance=3.0), progress=False)
     plain = train_bc(dataset_dir, tmp_path / "p", _cfg(epochs=1), progress=False)

@@ -40,6 +40,7 @@ from f1tenth_h2h.errors import DatasetError, PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import VARIANTS, End2RaceNet, NetworkConfig, lerp_parameters_, variant_config
 from f1tenth_h2h.training.dataset import CombinedDataset, DemonstrationDataset
+from f1tenth_h2h.training.mirror import check_mirrorable, mirror_beam_order, mirror_inputs, mirror_targets
 from f1tenth_h2h.training.windows import episode_windows, gather_windows, window_forward
 from f1tenth_h2h.training.runs import (RunFolder, config_differences, config_from_dict, resolve_device, with_defaults,
                                        write_curve)
@@ -99,6 +100,11 @@ class BCConfig:
             validated, chosen as the best epoch and saved as the policy. None = the weights
             as trained (the paper's). Three seeds of the quick BC span 6.6 points of Austin
             safety; an average over many steps damps that (docs/results.md, fifth round).
+        mirror: the share of training sequences (windows, or whole episodes) drawn afresh
+            each epoch to be trained on as their left-right mirror image (the scan reversed,
+            the steering negated; `f1tenth_h2h.training.mirror`). 0 = never (the paper's).
+            Austin turns mostly left, so the mirror shows the student right-handers as sharp
+            as its left ones. Validation stays on the demonstrations as recorded.
     """
 
     variant: str = "gru"
@@ -123,6 +129,7 @@ class BCConfig:
     burn_in: int = 40
     init_from: str | None = None
     ema_decay: float | None = None
+    mirror: float = 0.0
 
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
@@ -156,6 +163,9 @@ class BCConfig:
                                 f"got {self.collided_tail!r}")
         if self.ema_decay is not None and not (isinstance(self.ema_decay, float) and 0.0 < self.ema_decay < 1.0):
             raise TrainingError(f"BCConfig.ema_decay must be None or a float in (0, 1), got {self.ema_decay!r}")
+        if isinstance(self.mirror, bool) or not (isinstance(self.mirror, (int, float))
+                                                 and 0.0 <= self.mirror <= 1.0):
+            raise TrainingError(f"BCConfig.mirror must be a share in [0, 1], got {self.mirror!r}")
         if self.chunk_steps is not None:
             positive_int("chunk_steps")
         longest = self.chunk_steps if self.chunk_steps is not None else self.burn_in
@@ -329,9 +339,26 @@ def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, ba
     return {**sums, "steps": int(mask.sum())}
 
 
+class _Mirror:
+    """Which sequences of each batch train as their mirror image (`BCConfig.mirror`), drawn
+    from the epoch's own generator so that a resumed epoch draws the same."""
+
+    def __init__(self, share: float, seed: int, epoch: int, n_beams: int, device: torch.device) -> None:
+        self.share, self.rng = share, np.random.default_rng([seed, epoch, 1])
+        self.order = torch.from_numpy(mirror_beam_order(n_beams)).to(device)
+
+    def draw(self, batch: int) -> torch.Tensor:
+        return torch.from_numpy(self.rng.random(batch) < self.share).to(self.order.device)
+
+
+def _mirroring(config: BCConfig, net: End2RaceNet, epoch: int, device: torch.device) -> _Mirror | None:
+    return _Mirror(config.mirror, config.seed, epoch, net.config.n_beams, device) if config.mirror > 0 else None
+
+
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
                device: torch.device, speed_weight: float, optimizer: torch.optim.Optimizer | None = None,
-               grad_clip: float | None = None, after_step: Any = None, toward_weight: float = 1.0) -> dict[str, float]:
+               grad_clip: float | None = None, after_step: Any = None, toward_weight: float = 1.0,
+               mirror: _Mirror | None = None) -> dict[str, float]:
     """One pass over the whole episodes ``order``; trains when ``optimizer`` is given.
 
     Returns step-weighted mean losses over the pass (for training: as the weights moved).
@@ -339,6 +366,9 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
     def batches():
         for idx in _batches(len(order), batch_size, order):
             x, y, m = _to_device(arrays, idx, device)
+            if mirror is not None:
+                flip = mirror.draw(len(idx))
+                x, y = mirror_inputs(x, flip, mirror.order), mirror_targets(y, flip)
             yield (lambda: net.features(x)[0]), y, m
 
     return _run_batches(net, batches(), speed_weight, optimizer, grad_clip, after_step, toward_weight)
@@ -350,12 +380,17 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
     """One training pass over the windows of the episodes ``rows`` (`f1tenth_h2h.training.windows`)."""
     lengths = (arrays[2] > 0).sum(dim=1).numpy()
     win_rows, starts = episode_windows(lengths, rows, config.chunk_steps, _epoch_seed(config.seed, epoch))
+    mirror = _mirroring(config, net, epoch, device)
 
     def batches():
         for lo in range(0, len(win_rows), config.batch_size):
             burn, x, y, m, at_start = gather_windows(arrays, win_rows[lo:lo + config.batch_size],
                                                      starts[lo:lo + config.batch_size], config.chunk_steps,
                                                      config.burn_in, device)
+            if mirror is not None:
+                flip = mirror.draw(len(x))
+                burn, x = mirror_inputs(burn, flip, mirror.order), mirror_inputs(x, flip, mirror.order)
+                y = mirror_targets(y, flip)
             yield (lambda: window_forward(net, burn, x, at_start)), y, m
 
     return _run_batches(net, batches(), config.speed_weight, optimizer, config.grad_clip, after_step,
@@ -488,6 +523,8 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
         raise TrainingError(f"config must be a BCConfig, got {type(config).__name__}")
     ds = _open_dataset(dataset)
     kept = _kept_episodes(ds, config)
+    if config.mirror > 0:
+        check_mirrorable(ds.config.get("sim_config", {}))
     train_rows, val_rows = split_episodes(len(kept), config.val_fraction, config.seed)
     folder = _run_folder(Path(out_dir), _run_doc(config, _dataset_identity(ds, kept, val_rows)))
     device = torch.device(resolve_device(config.device, "BCConfig"))
@@ -647,7 +684,8 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
         tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch, after_step)
     else:
         tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
-                        run.optimizer, config.grad_clip, after_step, config.toward_weight)
+                        run.optimizer, config.grad_clip, after_step, config.toward_weight,
+                        _mirroring(config, run.net, epoch, device))
     run.net.eval()
     va = _run_epoch(run.policy_net(), arrays, val_rows, config.batch_size, device, config.speed_weight)
     row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
