@@ -83,6 +83,11 @@ def test_mirror_trains_on_mirror_images_and_validates_on_the_data(dataset_dir, t
     again = train_bc(dataset_dir, tmp_path / "m2", _cfg(epochs=1, mirror=0.5, toward_weight=4.0, **windows),
                      progress=False)
     assert again.final_train_loss == res.final_train_loss  # the draws are seeded
+    far = train_bc(dataset_dir, tmp_path / "f", _cfg(epochs=1, mirror=0.5, mirror_distance=0.5, toward_weight=4.0,
+                                                     **windows), progress=False)
+    assert math.isfinite(far.final_train_loss)
+    with pytest.raises(TrainingError, match="mirror_distance"):
+        BCConfig(mirror=0.5, mirror_distance=-1.0)
 
 
 def test_near_weight_trains_on_weighted_steps(dataset_dir, tmp_path):

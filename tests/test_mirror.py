@@ -81,10 +81,24 @@ def test_bc_with_every_sequence_mirrored_trains_on_the_mirrored_data():
     plain = _run_epoch(net, (mirror_inputs(x, all_flipped, order), mirror_targets(y, all_flipped), m), rows, 4,
                        torch.device("cpu"), 0.05)
     mirrored = _run_epoch(net, (x, y, m), rows, 4, torch.device("cpu"), 0.05,
-                          mirror=_Mirror(1.0, 0, 1, 180, torch.device("cpu")))
+                          mirror=_Mirror(1.0, 0, 1, order))
     unmirrored = _run_epoch(net, (x, y, m), rows, 4, torch.device("cpu"), 0.05)
     assert mirrored["loss"] == pytest.approx(plain["loss"], rel=1e-6)
     assert mirrored["loss"] != pytest.approx(unmirrored["loss"], rel=1e-3)
     for bad in (-0.1, 1.5, True, "half"):
         with pytest.raises(TrainingError, match="mirror"):
             BCConfig(mirror=bad)
+
+
+def test_with_a_mirror_distance_no_sequence_near_the_other_car_is_mirrored():
+    from f1tenth_h2h.training.bc import _Mirror
+
+    near_steps = np.zeros((3, 10), bool)
+    near_steps[1, 6] = True  # episode 1 has the other car near at step 6
+    near = np.concatenate([np.zeros((3, 1), np.int64), np.cumsum(near_steps, axis=1)], axis=1)
+    order = torch.from_numpy(mirror_beam_order(8))
+    rows = np.array([0, 1, 1, 2])
+    flips = _Mirror(1.0, 0, 1, order, near).draw(rows, np.array([0, 0, 5, -5]), np.array([10, 5, 12, 3]))
+    assert flips.tolist() == [True, True, False, True]  # only the sequence over step 6 (5 to 12) stays as recorded
+    assert _Mirror(1.0, 0, 1, order, near).draw(rows, 0, 10).tolist() == [True, False, False, True]
+    assert _Mirror(0.0, 0, 1, order).draw(rows, 0, 10).tolist() == [False] * 4

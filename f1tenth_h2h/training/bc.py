@@ -130,6 +130,7 @@ class BCConfig:
     init_from: str | None = None
     ema_decay: float | None = None
     mirror: float = 0.0
+    mirror_distance: float | None = None
 
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
@@ -166,6 +167,11 @@ class BCConfig:
         if isinstance(self.mirror, bool) or not (isinstance(self.mirror, (int, float))
                                                  and 0.0 <= self.mirror <= 1.0):
             raise TrainingError(f"BCConfig.mirror must be a share in [0, 1], got {self.mirror!r}")
+        if self.mirror_distance is not None and (
+                isinstance(self.mirror_distance, bool) or not isinstance(self.mirror_distance, (int, float))
+                or not math.isfinite(self.mirror_distance) or self.mirror_distance <= 0):
+            raise TrainingError(f"BCConfig.mirror_distance must be None or a positive number of metres, "
+                                f"got {self.mirror_distance!r}")
         if self.chunk_steps is not None:
             positive_int("chunk_steps")
         longest = self.chunk_steps if self.chunk_steps is not None else self.burn_in
@@ -340,19 +346,48 @@ def evaluate_bc_loss(net: End2RaceNet, data: Any, speed_weight: float = 0.05, ba
 
 
 class _Mirror:
-    """Which sequences of each batch train as their mirror image (`BCConfig.mirror`), drawn
-    from the epoch's own generator so that a resumed epoch draws the same."""
+    """Which sequences of an epoch's batches train as their mirror image (`BCConfig.mirror`).
 
-    def __init__(self, share: float, seed: int, epoch: int, n_beams: int, device: torch.device) -> None:
-        self.share, self.rng = share, np.random.default_rng([seed, epoch, 1])
-        self.order = torch.from_numpy(mirror_beam_order(n_beams)).to(device)
+    The draws come from the epoch's own generator, so a resumed epoch draws the same. With
+    ``near`` (``(E, T + 1)`` running counts of the steps with the other car near, see
+    `BCConfig.mirror_distance`), a sequence touching such a step is never mirrored.
+    """
 
-    def draw(self, batch: int) -> torch.Tensor:
-        return torch.from_numpy(self.rng.random(batch) < self.share).to(self.order.device)
+    def __init__(self, share: float, seed: int, epoch: int, order: torch.Tensor,
+                 near: np.ndarray | None = None) -> None:
+        self.share, self.rng, self.order, self.near = share, np.random.default_rng([seed, epoch, 1]), order, near
+
+    def draw(self, rows: np.ndarray, first: np.ndarray | int, last: np.ndarray | int) -> torch.Tensor:
+        """Mirror flags of the sequences ``rows``, steps ``first`` to ``last`` (exclusive)."""
+        flip = self.rng.random(len(rows)) < self.share
+        if self.near is not None:
+            first, last = np.clip(first, 0, self.near.shape[1] - 1), np.clip(last, 0, self.near.shape[1] - 1)
+            flip &= self.near[rows, last] == self.near[rows, first]
+        return torch.from_numpy(flip).to(self.order.device)
 
 
-def _mirroring(config: BCConfig, net: End2RaceNet, epoch: int, device: torch.device) -> _Mirror | None:
-    return _Mirror(config.mirror, config.seed, epoch, net.config.n_beams, device) if config.mirror > 0 else None
+@dataclass(frozen=True)
+class _Mirroring:
+    """A run's `BCConfig.mirror` settings; `epoch` gives that epoch's `_Mirror` (None when off)."""
+
+    config: BCConfig
+    order: torch.Tensor
+    near: np.ndarray | None
+
+    @classmethod
+    def build(cls, config: BCConfig, ds: Any, n_beams: int, device: torch.device) -> "_Mirroring | None":
+        if config.mirror <= 0:
+            return None
+        check_mirrorable(ds.config.get("sim_config", {}))
+        near = None
+        if config.mirror_distance is not None:
+            steps = ds.near_opponent_weights(config.mirror_distance, 2.0, config.drop_collisions,
+                                             config.collided_tail) > 1.0
+            near = np.concatenate([np.zeros((len(steps), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
+        return cls(config, torch.from_numpy(mirror_beam_order(n_beams)).to(device), near)
+
+    def epoch(self, epoch: int) -> _Mirror:
+        return _Mirror(self.config.mirror, self.config.seed, epoch, self.order, self.near)
 
 
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,
@@ -367,7 +402,7 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
         for idx in _batches(len(order), batch_size, order):
             x, y, m = _to_device(arrays, idx, device)
             if mirror is not None:
-                flip = mirror.draw(len(idx))
+                flip = mirror.draw(idx, 0, arrays[2].shape[1])
                 x, y = mirror_inputs(x, flip, mirror.order), mirror_targets(y, flip)
             yield (lambda: net.features(x)[0]), y, m
 
@@ -376,11 +411,10 @@ def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.nda
 
 def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: np.ndarray, config: BCConfig,
                       device: torch.device, optimizer: torch.optim.Optimizer, epoch: int,
-                      after_step: Any = None) -> dict[str, float]:
+                      after_step: Any = None, mirror: _Mirror | None = None) -> dict[str, float]:
     """One training pass over the windows of the episodes ``rows`` (`f1tenth_h2h.training.windows`)."""
     lengths = (arrays[2] > 0).sum(dim=1).numpy()
     win_rows, starts = episode_windows(lengths, rows, config.chunk_steps, _epoch_seed(config.seed, epoch))
-    mirror = _mirroring(config, net, epoch, device)
 
     def batches():
         for lo in range(0, len(win_rows), config.batch_size):
@@ -388,7 +422,9 @@ def _run_window_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], rows: 
                                                      starts[lo:lo + config.batch_size], config.chunk_steps,
                                                      config.burn_in, device)
             if mirror is not None:
-                flip = mirror.draw(len(x))
+                first = starts[lo:lo + config.batch_size]
+                flip = mirror.draw(win_rows[lo:lo + config.batch_size], first - config.burn_in,
+                                   first + config.chunk_steps)
                 burn, x = mirror_inputs(burn, flip, mirror.order), mirror_inputs(x, flip, mirror.order)
                 y = mirror_targets(y, flip)
             yield (lambda: window_forward(net, burn, x, at_start)), y, m
@@ -523,8 +559,6 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
         raise TrainingError(f"config must be a BCConfig, got {type(config).__name__}")
     ds = _open_dataset(dataset)
     kept = _kept_episodes(ds, config)
-    if config.mirror > 0:
-        check_mirrorable(ds.config.get("sim_config", {}))
     train_rows, val_rows = split_episodes(len(kept), config.val_fraction, config.seed)
     folder = _run_folder(Path(out_dir), _run_doc(config, _dataset_identity(ds, kept, val_rows)))
     device = torch.device(resolve_device(config.device, "BCConfig"))
@@ -538,7 +572,8 @@ def train_bc(dataset: DemonstrationDataset | str | os.PathLike, out_dir: str | o
             sides = ds.near_opponent_sides(config.near_distance, config.drop_collisions, config.collided_tail)
             targets = np.concatenate([targets, sides[..., None]], axis=-1)
         arrays = tuple(torch.from_numpy(a) for a in (inputs, targets, mask))
-        saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress)
+        mirroring = _Mirroring.build(config, ds, run.net.config.n_beams, device)
+        saved_epoch = _train_epochs(run, folder, config, arrays, train_rows, val_rows, device, progress, mirroring)
         if not folder.file("policy.ckpt").exists() and run.best["weights"] is not None:
             # e.g. epochs not raised on a finished run
             _checkpoint(folder.path, run, saved_epoch, folder.identity, config)
@@ -642,7 +677,8 @@ def _open_run(folder: RunFolder, config: BCConfig, device: torch.device) -> _Run
 
 
 def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[torch.Tensor, ...],
-                  train_rows: np.ndarray, val_rows: np.ndarray, device: torch.device, progress: bool) -> int:
+                  train_rows: np.ndarray, val_rows: np.ndarray, device: torch.device, progress: bool,
+                  mirroring: _Mirroring | None = None) -> int:
     """The epochs after ``run.start``, each logged and, every ``checkpoint_every``, saved; returns the last saved."""
     from tqdm.auto import tqdm
 
@@ -652,7 +688,7 @@ def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[
     saved_epoch = run.start
     try:
         for epoch in range(run.start + 1, config.epochs + 1):
-            row = _train_epoch(run, config, arrays, train_rows, val_rows, device, epoch)
+            row = _train_epoch(run, config, arrays, train_rows, val_rows, device, epoch, mirroring)
             write_curve(folder.file("curve.csv"), CURVE_COLUMNS, run.curve)
             if writer is not None:
                 for k in CURVE_COLUMNS[1:]:
@@ -671,7 +707,8 @@ def _train_epochs(run: _Run, folder: RunFolder, config: BCConfig, arrays: tuple[
 
 
 def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], train_rows: np.ndarray,
-                 val_rows: np.ndarray, device: torch.device, epoch: int) -> dict[str, float]:
+                 val_rows: np.ndarray, device: torch.device, epoch: int,
+                 mirroring: _Mirroring | None = None) -> dict[str, float]:
     """One epoch: train on a seeded shuffle, validate, append the curve row, keep the best weights."""
     t0 = time.perf_counter()
     torch.manual_seed(_epoch_seed(config.seed, epoch))
@@ -680,12 +717,12 @@ def _train_epoch(run: _Run, config: BCConfig, arrays: tuple[torch.Tensor, ...], 
         group["lr"] = epoch_lr(config, epoch)
     run.net.train()
     after_step = (lambda: run.update_average(config.ema_decay)) if run.average is not None else None
+    mirror = mirroring.epoch(epoch) if mirroring is not None else None
     if config.chunk_steps:
-        tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch, after_step)
+        tr = _run_window_epoch(run.net, arrays, order, config, device, run.optimizer, epoch, after_step, mirror)
     else:
         tr = _run_epoch(run.net, arrays, order, config.batch_size, device, config.speed_weight,
-                        run.optimizer, config.grad_clip, after_step, config.toward_weight,
-                        _mirroring(config, run.net, epoch, device))
+                        run.optimizer, config.grad_clip, after_step, config.toward_weight, mirror)
     run.net.eval()
     va = _run_epoch(run.policy_net(), arrays, val_rows, config.batch_size, device, config.speed_weight)
     row = {"epoch": epoch, "train_loss": tr["loss"], "val_loss": va["loss"],
