@@ -105,6 +105,11 @@ class BCConfig:
             the steering negated; `f1tenth_h2h.training.mirror`). 0 = never (the paper's).
             Austin turns mostly left, so the mirror shows the student right-handers as sharp
             as its left ones. Validation stays on the demonstrations as recorded.
+        mirror_distance: with ``mirror``, only sequences in which the cars' centres stay
+            farther apart than this (metres, burn-in included) can be mirrored, so that the
+            passes keep the teacher's pass side (`side_bias`); None = any sequence. Mirroring
+            passes too cost 12.8 points of Austin safety; from 3 m it cost 1.0 and completed
+            every lap (docs/results.md, ninth round).
     """
 
     variant: str = "gru"
@@ -368,7 +373,8 @@ class _Mirror:
 
 @dataclass(frozen=True)
 class _Mirroring:
-    """A run's `BCConfig.mirror` settings; `epoch` gives that epoch's `_Mirror` (None when off)."""
+    """A run's `BCConfig.mirror` settings (`build` gives None when it is off); `epoch` gives that
+    epoch's `_Mirror`."""
 
     config: BCConfig
     order: torch.Tensor
