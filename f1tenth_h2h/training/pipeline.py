@@ -373,8 +373,8 @@ def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: An
     network = dict(preset.bc.network)  # the head options the BC networks were trained with
     gru = dataclasses.replace(preset.ppo, variant="gru", network=network)
     runs = {"gru": (gru, final_bc(preset, paths), paths.ppo("gru"))}
+    seeds = gru_ppo_seeds(preset)
     if preset.ppo_seeds > 1:
-        seeds = [gru.seed + k for k in range(preset.ppo_seeds)]
         runs = {f"gru seed {s}": (dataclasses.replace(gru, seed=s), final_bc(preset, paths), paths.ppo_seed(s))
                 for s in seeds}
     if preset.ppo_lstm is not None:
@@ -394,10 +394,15 @@ def stage_ppo(preset: Preset, paths: RunPaths, *, progress: bool = True, **_: An
     return out
 
 
+def gru_ppo_seeds(preset: Preset) -> list[int]:
+    """The seeds of the GRU PPO runs: ``ppo.seed`` and the ``ppo_seeds - 1`` after it."""
+    return list(range(preset.ppo.seed, preset.ppo.seed + preset.ppo_seeds))
+
+
 def ppo_curves(preset: Preset, paths: RunPaths) -> dict[str, Path]:
     """The PPO training curves of a run: per GRU seed when it has several, and the LSTM's."""
     gru = ({f"PPO gru seed {s}": paths.ppo_seed(s) / "curve.csv"
-            for s in range(preset.ppo.seed, preset.ppo.seed + preset.ppo_seeds)}
+            for s in gru_ppo_seeds(preset)}
            if preset.ppo_seeds > 1 else {"PPO gru": paths.ppo("gru") / "curve.csv"})
     return {k: v for k, v in {**gru, "PPO lstm": paths.ppo("lstm") / "curve.csv"}.items() if v.is_file()}
 
