@@ -141,12 +141,16 @@ from the same BC + DAgger start: 76.8 / 74.7 % and faster laps on all four track
 58.5 % and slower laps at the paper's (0.05, 0.5); see docs/results.md)."""
 
 QUICK_BC = BCConfig(epochs=20, lr=1e-3, lr_final=1e-4, batch_size=32, chunk_steps=80, burn_in=40,
-                    checkpoint_every=1, ema_decay=0.998, toward_weight=4.0, near_distance=3.0)
+                    checkpoint_every=1, ema_decay=0.998, toward_weight=4.0, near_distance=3.0,
+                    mirror=0.5, mirror_distance=3.0)
 """BC of our quick preset: truncated-BPTT windows (measured on the full Austin grid: 78.1 / 75.1 % after
 20 epochs in 482 s, against 76.7 / 71.5 % for 12 whole-episode epochs in 450-510 s), a running
-average of the weights (three seeds at 76.5-77.6 % safety, against 71.5-78.1 % without) and steering
+average of the weights (three seeds at 76.5-77.6 % safety, against 71.5-78.1 % without), steering
 errors toward a car within 3 m weighing 4x (81.8 / 80.4 % with 73 sideswipes, against 77.6 / 73.6 % with
-128; docs/results.md, seventh round)."""
+128; seventh round) and half the windows away from the other car (beyond 3 m) trained as their mirror
+image: Austin turns mostly left, and without it one of two BC seeds crashed Hockenheim's right-hand
+hairpin (32 of 32 laps from four starts with it, 29 of 32 without, at a mean 2.6 points of Austin
+safety; docs/results.md, ninth round)."""
 
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
@@ -170,7 +174,8 @@ PRESETS: dict[str, Preset] = {
         # BC on 80-step windows with a 40-step burn-in, 32 a batch (the samples of 8 whole episodes):
         # 1.9x the samples/s, so 20 epochs take the time 12 whole-episode epochs took; what is
         # validated and saved is a running average of the weights; near the other car a steering
-        # error toward it weighs 4x (docs/results.md)
+        # error toward it weighs 4x; half the windows away from the other car train as their mirror
+        # image, so the right-handers Austin lacks are seen (docs/results.md)
         bc=QUICK_BC,
         # no DAgger round: with the asymmetric loss it cost 3-11 points, and PPO from the BC stage
         # does as well as from the round (docs/results.md, seventh and eighth rounds)
