@@ -376,7 +376,8 @@ class _Mirroring:
     """A run's `BCConfig.mirror` settings (`build` gives None when it is off); `epoch` gives that
     epoch's `_Mirror`."""
 
-    config: BCConfig
+    share: float
+    seed: int
     order: torch.Tensor
     near: np.ndarray | None
 
@@ -390,10 +391,10 @@ class _Mirroring:
             steps = ds.near_opponent_weights(config.mirror_distance, 2.0, config.drop_collisions,
                                              config.collided_tail) > 1.0
             near = np.concatenate([np.zeros((len(steps), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
-        return cls(config, torch.from_numpy(mirror_beam_order(n_beams)).to(device), near)
+        return cls(config.mirror, config.seed, torch.from_numpy(mirror_beam_order(n_beams)).to(device), near)
 
     def epoch(self, epoch: int) -> _Mirror:
-        return _Mirror(self.config.mirror, self.config.seed, epoch, self.order, self.near)
+        return _Mirror(self.share, self.seed, epoch, self.order, self.near)
 
 
 def _run_epoch(net: End2RaceNet, arrays: tuple[torch.Tensor, ...], order: np.ndarray, batch_size: int,

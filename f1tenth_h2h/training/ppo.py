@@ -449,15 +449,15 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     if resume is None:
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
-    average = _start_average(model, config)
-    done = _restore(model, env, resume, n_envs * config.n_steps, model_path, average) if resume is not None else 0
+    weights = _WeightSpace.build(model, config, start)
+    done = _restore(model, env, resume, n_envs * config.n_steps, model_path, weights) if resume is not None else 0
     _finish_setup(model, folder.path, config.sequence_steps)
     rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
     start_done = done
-    done = _iterate(model, env, folder, config, bc_info, rows, done, progress, average, start)
+    done = _iterate(model, env, folder, config, bc_info, rows, done, progress, weights)
 
     policy_path = folder.file("policy.ckpt")
-    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {}, average, start)
+    _save_actor(policy_path, model, config, folder.identity, bc_info, done, rows[-1] if rows else {}, weights)
     return PPOResult(out_dir=folder.path, policy_path=policy_path, model_path=model_path,
                      curve_path=folder.file("curve.csv"), iterations=done, iterations_this_run=done - start_done,
                      timesteps=int(model.num_timesteps), last=rows[-1] if rows else {})
@@ -503,19 +503,47 @@ def _finish_setup(model, out: Path, sequence_steps: int | None) -> None:
     model.set_logger(_logger(out))
 
 
-def _start_average(model, config: PPOConfig):
-    """The running average of the actor (`PPOConfig.average_decay`), at its start weights; None if not kept."""
-    from f1tenth_h2h.policies.sb3_policy import network_from_policy
+@dataclass
+class _WeightSpace:
+    """What a run keeps in weight space beside the actor: the BC start the actor is pulled back to
+    (`PPOConfig.anchor_weight`) and the saved policy leans back to (`start_weight`), and the running
+    average of the actor (`average_decay`); either is None when its options are off."""
 
-    return network_from_policy(model.policy).requires_grad_(False) if config.average_decay is not None else None
+    config: PPOConfig
+    start: Any = None
+    average: Any = None
+
+    @classmethod
+    def build(cls, model, config: PPOConfig, start) -> "_WeightSpace":
+        from f1tenth_h2h.policies.sb3_policy import network_from_policy
+
+        average = network_from_policy(model.policy).requires_grad_(False) if config.average_decay is not None else None
+        return cls(config, start, average)
+
+    def after_update(self, model) -> None:
+        """After an update that trained the actor: pull it toward the start, then fold it into the average."""
+        from f1tenth_h2h.policies.sb3_policy import blend_policy_into, pull_policy_toward
+
+        if self.config.anchor_weight > 0:
+            pull_policy_toward(model.policy, self.start, self.config.anchor_weight)
+        if self.average is not None:
+            blend_policy_into(self.average, model.policy, 1.0 - self.config.average_decay)
+
+    def saved_network(self, model):
+        """The policy to save: the actor (or its average), leaning ``start_weight`` back to the start."""
+        from f1tenth_h2h.policies.network import interpolate_networks
+        from f1tenth_h2h.policies.sb3_policy import network_from_policy
+
+        net = self.average if self.average is not None else network_from_policy(model.policy)
+        if self.start is not None and self.config.start_weight > 0:
+            net = interpolate_networks(net, self.start, self.config.start_weight)
+        return net
 
 
 def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-             rows: list[dict[str, float]], done: int, progress: bool, average=None, start=None) -> int:
+             rows: list[dict[str, float]], done: int, progress: bool, weights: _WeightSpace) -> int:
     """Run iterations until ``config.iterations`` are done, appending to ``rows``; returns the count done."""
     from tqdm.auto import tqdm
-
-    from f1tenth_h2h.policies.sb3_policy import blend_policy_into, pull_policy_toward
 
     stats = _IterationStats(env.num_envs, config.align_episodes)
     clock: dict[str, float] = {}
@@ -528,11 +556,9 @@ def _iterate(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str
             actor = _actor_trains(config, rows, done - 1)
             row = _iteration(model, env, config, stats, clock, callback, actor, done)
             rows.append(row)
-            if actor and config.anchor_weight > 0:
-                pull_policy_toward(model.policy, start, config.anchor_weight)
-            if actor and average is not None:
-                blend_policy_into(average, model.policy, 1.0 - config.average_decay)
-            _log_iteration(model, env, folder, config, bc_info, rows, done, average, start)
+            if actor:
+                weights.after_update(model)
+            _log_iteration(model, env, folder, config, bc_info, rows, done, weights)
             bar.update(1)
             bar.set_postfix(safety=f"{row['safety_pct']:.1f}", overtake=f"{row['overtake_pct']:.1f}",
                             reward=f"{row['mean_episode_reward']:.2f}")
@@ -560,17 +586,17 @@ def _iteration(model, env, config: PPOConfig, stats: _IterationStats, clock: dic
 
 
 def _log_iteration(model, env, folder: RunFolder, config: PPOConfig, bc_info: dict[str, Any],
-                   rows: list[dict[str, float]], done: int, average=None, start=None) -> None:
+                   rows: list[dict[str, float]], done: int, weights: _WeightSpace) -> None:
     """Log the iteration's row, then save the curve, the resume state and (when due) a snapshot."""
     row = rows[-1]
     for k, v in row.items():
         model.logger.record(f"h2h/{k}", v)
     model.logger.dump(step=model.num_timesteps)
     write_curve(folder.file("curve.csv"), CURVE_COLUMNS, rows)  # curve first: a crash before the model re-runs it
-    _save_resume(folder.file(RESUME_FILE), model, env, config, done, average)
+    _save_resume(folder.file(RESUME_FILE), model, env, config, done, weights.average)
     if config.snapshot_every and done % config.snapshot_every == 0:
         _save_actor(folder.file("snapshots") / f"iter_{done:04d}.ckpt", model, config, folder.identity, bc_info,
-                    done, row, average, start)
+                    done, row, weights)
 
 
 def _actor_trains(config: PPOConfig, rows: list[dict[str, float]], done: int) -> bool:
@@ -624,7 +650,7 @@ def _read_resume(path: Path, device: str) -> dict[str, Any]:
     return doc
 
 
-def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path, average=None) -> int:
+def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path, weights: _WeightSpace) -> int:
     """Put the model, the env and the RNGs back where the run stood; returns the iterations done."""
     import torch
     from sb3_contrib.common.recurrent.type_aliases import RNNStates
@@ -635,10 +661,10 @@ def _restore(model, env, doc: dict[str, Any], steps_per_iter: int, path: Path, a
     try:
         model.policy.load_state_dict(doc["policy"])
         model.policy.optimizer.load_state_dict(doc["optimizer"])
-        if average is not None:
+        if weights.average is not None:
             if not doc.get("average"):
                 raise TrainingError(f"{path} holds no weight average, but average_decay is set")
-            average.load_state_dict(doc["average"])
+            weights.average.load_state_dict(doc["average"])
     except (RuntimeError, ValueError, KeyError) as err:
         raise TrainingError(f"{path}: the stored policy does not fit this run's network: {err}") from err
     model.num_timesteps, model._n_updates, model._episode_num = (
@@ -678,17 +704,12 @@ def _row(it: int, model, stats: _IterationStats, clock: dict[str, float], t0: fl
 
 
 def _save_actor(path: Path, model, config: PPOConfig, run: dict[str, Any], bc_info: dict[str, Any],
-                iterations: int, row: dict[str, float], average=None, start=None) -> Path:
-    """The actor (or its running average, leaning ``start_weight`` back to ``start``) as an End2Race
-    checkpoint, so BC and PPO policies load the same way."""
+                iterations: int, row: dict[str, float], weights: _WeightSpace) -> Path:
+    """The policy `_WeightSpace.saved_network` gives as an End2Race checkpoint, so BC and PPO
+    policies load the same way."""
     from f1tenth_h2h.policies.checkpoint import save_policy
-    from f1tenth_h2h.policies.network import interpolate_networks
-    from f1tenth_h2h.policies.sb3_policy import network_from_policy
 
-    net = average if average is not None else network_from_policy(model.policy)
-    if start is not None and config.start_weight > 0:
-        net = interpolate_networks(net, start, config.start_weight)
-    return save_policy(path, net, info={
+    return save_policy(path, weights.saved_network(model), info={
         "stage": "ppo", "iterations": iterations, "timesteps": int(model.num_timesteps),
         "seed": config.seed, "ppo_config": config.to_dict(), "n_envs": run["n_envs"],
         "bc_checkpoint": run["bc_checkpoint"], "bc_sha256": run["bc_sha256"],
