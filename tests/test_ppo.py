@@ -535,3 +535,53 @@ def test_the_ppo_stage_with_several_seeds_saves_the_mean_of_their_policies(gru_c
     for bad in (0, 1.5, True):
         with pytest.raises(TrainingError, match="ppo_seeds"):
             dataclasses.replace(preset, ppo_seeds=bad)
+
+
+@pytest.fixture(scope="module")
+def mixed_scenario_file(tmp_path_factory):
+    """Two scenarios with the other car ahead (a 0.8 s episode cannot pass it: a follow) and two
+    with it behind (the ego stays ahead: an overtake), so a start policy fails some, not all."""
+    from f1tenth_h2h.scenarios import Scenario, save_scenario_set
+    from f1tenth_h2h.track.lookup import load_track
+
+    track = load_track(TRACK)
+    scenarios = [Scenario(track=track.name, s0=15.0 * i, delta_s0=gap, r_opp="center", alpha_opp=0.6,
+                          duration=N_STEPS * 0.025, seed=i, scenario_id=f"mixed/{i}")
+                 for i, gap in enumerate((3.0, -4.0, 3.0, -4.0))]
+    path = tmp_path_factory.mktemp("sets") / "ppo_mixed_v1.json"
+    save_scenario_set(scenarios, path, track_lengths={track.name: track.length})
+    return str(path)
+
+
+def test_focus_visits_the_scenarios_the_start_fails_more_often(gru_ckpt, mixed_scenario_file, tmp_path):
+    """``focus``: the scenarios the BC start collides in or only follows through are visited
+    ``focus`` times per pass, the rest once; ``focus.json`` names them."""
+    import json
+
+    from f1tenth_h2h.evaluation.head_to_head import evaluate
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.training.ppo import _visiting_order
+
+    scenarios = list(load_scenario_set(mixed_scenario_file))
+    outcomes = [r["outcome"] for r in evaluate("learned", scenarios, ego_kwargs={"path": str(gru_ckpt)},
+                                               progress=False).records]
+    failed = {sc.scenario_id for sc, o in zip(scenarios, outcomes) if o in ("collision", "follow")}
+    assert 0 < len(failed) < len(scenarios)  # the set tells the two apart: the test can fail
+
+    config = _config(mixed_scenario_file, focus=3, shuffle_scenarios=True)
+    order = _visiting_order(config, scenarios, gru_ckpt, tmp_path / "focus.json")
+    counts = {sc.scenario_id: sum(o.scenario_id == sc.scenario_id for o in order) for sc in scenarios}
+    assert counts == {i: 3 if i in failed else 1 for i in counts}
+    assert [o.scenario_id for o in order] != sorted(o.scenario_id for o in order)  # shuffled after repeating
+    assert _visiting_order(dataclasses.replace(config, focus=1, shuffle_scenarios=False), scenarios, gru_ckpt,
+                           tmp_path / "unused.json") == scenarios
+
+    run = finetune_ppo(gru_ckpt, tmp_path / "run", _config(mixed_scenario_file, focus=3, iterations=1),
+                       progress=False)
+    doc = json.loads((run.out_dir / "focus.json").read_text())
+    assert doc["focus"] == 3 and doc["scenarios"] == 4 and set(doc["failed_ids"]) == failed
+    assert read_curve_rows(run.curve_path)[0]["episodes"] == N_ENVS
+
+    for bad in (0, 1.5, True, "2"):
+        with pytest.raises(TrainingError, match="focus"):
+            PPOConfig(focus=bad)

@@ -21,6 +21,7 @@ Output folder (``out_dir``):
   ``align_episodes``, every iteration starts all worlds afresh, so nothing mid-episode is lost)
 * ``policy.ckpt``  the fine-tuned actor as an End2Race checkpoint (`save_policy`), at the end
 * ``snapshots/iter_NNNN.ckpt`` every ``snapshot_every`` iterations; ``tb/`` TensorBoard
+* ``focus.json``   with ``focus`` > 1: the scenarios the BC start failed, visited more often
 """
 from __future__ import annotations
 
@@ -99,6 +100,11 @@ class PPOConfig:
         shuffle_scenarios: visit the set in a seeded random order instead of its own. With
             ``n_envs`` smaller than the set, each iteration's block is then a sample of the
             whole track, not one stretch of it (the set is ordered by start position).
+        focus: scenarios the BC start fails (collides in, or follows through without passing;
+            one deterministic evaluation of it over the set before the first iteration) are
+            visited this many times per pass over the set, the others once, so the rollouts
+            dwell on what the start cannot yet do (prioritised replay of levels). 1 = every
+            scenario alike (SB3's and the paper's). Which ones: ``focus.json`` in the run folder.
         critic: ``"shared"`` (value head on the detached actor GRU) or ``"separate"``.
         sequence_steps: if set, the update cuts each world's rollout into sequences of this
             many steps, each from the recurrent state stored at its start (truncated
@@ -158,6 +164,7 @@ class PPOConfig:
     max_value_warmup: int = 8
     critic_lr_scale: float = 1.0
     shuffle_scenarios: bool = False
+    focus: int = 1
     critic: str = "shared"
     sequence_steps: int | None = None
     align_episodes: bool = True
@@ -193,6 +200,7 @@ class PPOConfig:
                                                      and -1.0 <= self.warmup_until_ev <= 1.0):
             raise TrainingError(f"PPOConfig.warmup_until_ev must be None or in [-1, 1], got {self.warmup_until_ev!r}")
         _check_int("seed", self.seed, 0)
+        _check_int("focus", self.focus, 1)
         for name in ("lr", "clip_range", "max_grad_norm"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise TrainingError(f"PPOConfig.{name} must be a positive number, got {getattr(self, name)!r}")
@@ -390,11 +398,34 @@ def _scenarios(config: PPOConfig, track) -> list:
                             f"(it has {sset.tracks})")
     sset = sset.filter(track=track.name)
     sset.check_track_lengths({track.name: track.length})
-    scenarios = list(sset)
+    return list(sset)
+
+
+def _visiting_order(config: PPOConfig, scenarios: list, bc_path: Path, record: Path) -> list:
+    """The order the worlds take the scenarios in: each failure of the BC start ``focus`` times
+    (`PPOConfig.focus`, the failures written to ``record``), then shuffled (`shuffle_scenarios`)."""
+    from f1tenth_h2h.atomic import write_json
+
+    if config.focus > 1:
+        failed = _start_failures(bc_path, scenarios)
+        write_json(record, {
+            "focus": config.focus, "scenarios": len(scenarios), "failed": len(failed),
+            "failed_ids": [scenarios[i].scenario_id or str(i) for i in failed]})
+        repeats = np.ones(len(scenarios), np.int64)
+        repeats[failed] = config.focus
+        scenarios = [scenarios[i] for i in np.repeat(np.arange(len(scenarios)), repeats)]
     if config.shuffle_scenarios:  # blocks of n_envs < the set are then samples of the whole track
         order = np.random.default_rng(config.seed).permutation(len(scenarios))
         scenarios = [scenarios[i] for i in order]
     return scenarios
+
+
+def _start_failures(bc_path: Path, scenarios: list) -> np.ndarray:
+    """Indices of the scenarios the policy in ``bc_path`` does not pass in (a collision or a follow)."""
+    from f1tenth_h2h.evaluation.head_to_head import evaluate
+
+    res = evaluate("learned", scenarios, ego_kwargs={"path": str(bc_path)}, progress=False)
+    return np.flatnonzero([r["outcome"] in ("collision", "follow") for r in res.records])
 
 
 def _logger(out: Path):
@@ -436,13 +467,13 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
     net, bc_info = _load_bc(bc_path, config.variant, config.network)
-    # what the saved policy leans back to, and the actor is pulled back to
     start = copy.deepcopy(net) if config.start_weight > 0 or config.anchor_weight > 0 else None
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
     n_envs = config.n_envs or len(scenarios)
     folder = _open_folder(Path(out_dir), _run_doc(config, bc_path, net.config.to_dict(), n_envs))
+    scenarios = _visiting_order(config, scenarios, bc_path, folder.file("focus.json"))
     model_path = folder.file(RESUME_FILE)
     resume = _read_resume(model_path, device) if model_path.exists() else None
     env = _make_env(config, track, n_envs, scenarios)
