@@ -467,7 +467,6 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
         torch.set_num_threads(config.torch_threads)
     bc_path = Path(bc_checkpoint)
     net, bc_info = _load_bc(bc_path, config.variant, config.network)
-    start = copy.deepcopy(net) if config.start_weight > 0 or config.anchor_weight > 0 else None
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
@@ -480,7 +479,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     if resume is None:
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
-    weights = _WeightSpace.build(model, config, start)
+    weights = _WeightSpace.build(model, config, net)
     done = _restore(model, env, resume, n_envs * config.n_steps, model_path, weights) if resume is not None else 0
     _finish_setup(model, folder.path, config.sequence_steps)
     rows = [r for r in read_curve_rows(folder.file("curve.csv")) if r["iteration"] <= done]  # curve may be a row ahead
@@ -545,9 +544,11 @@ class _WeightSpace:
     average: Any = None
 
     @classmethod
-    def build(cls, model, config: PPOConfig, start) -> "_WeightSpace":
+    def build(cls, model, config: PPOConfig, bc_net) -> "_WeightSpace":
+        """Both at the BC weights, before the first update (and before a resume restores the run's)."""
         from f1tenth_h2h.policies.sb3_policy import network_from_policy
 
+        start = copy.deepcopy(bc_net) if config.start_weight > 0 or config.anchor_weight > 0 else None
         average = network_from_policy(model.policy).requires_grad_(False) if config.average_decay is not None else None
         return cls(config, start, average)
 
