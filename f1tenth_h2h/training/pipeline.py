@@ -191,11 +191,14 @@ PRESETS: dict[str, Preset] = {
         # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread; and it leans
         # half way back to the BC start in weight space (WiSE-FT): 86.2 / 83.3 on Austin against 84.6 /
         # 81.4 for PPO's own weights and 81.8 / 80.4 for BC's, with BC's laps kept; over three seeds
-        # a mean of 81.6 against 73.5, every lap completed (eighth round)
+        # a mean of 81.6 against 73.5, every lap completed (eighth round); the scenarios the BC start
+        # fails (a collision or a follow) are visited 3x a pass: for two seeds +1.4 points of Austin
+        # safety, fewer wall hits, safer on every novel track, 91.4 / 92.1 % against the unseen
+        # opponent against 87.6 / 88.2 (tenth round)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
-                      snapshot_every=0, average_decay=0.7, start_weight=0.5),
+                      snapshot_every=0, average_decay=0.7, start_weight=0.5, focus=3),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
                            shuffle_scenarios=True, variant="lstm", snapshot_every=0),
