@@ -31,6 +31,10 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
     python recipes/ablation_study.py soup runs/abl/ppo_soup.ckpt runs/abl/ppo_s0/policy.ckpt runs/abl/ppo_s1/policy.ckpt
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
+    #    the docs' full rows: the novel tracks' grids, the unseen opponent, laps from four standing starts
+    python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json \
+        --tracks Hockenheim MoscowRaceway Nuerburgring --unseen Hockenheim MoscowRaceway Nuerburgring \
+        --starts 0 100 200 300
 
     # 6. how the passes fail: lateral room when level with the other car, who closes it in a sideswipe
     python recipes/ablation_study.py passes runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/passes.json
@@ -45,7 +49,7 @@ import json
 import time
 from pathlib import Path
 
-PAPER_TRACKS = ("Austin", "Hockenheim", "MoscowRaceway", "Nuerburgring")
+from f1tenth_h2h.evaluation.tables import NOVEL_TRACKS, PAPER_TRACKS
 
 
 def collect(args: argparse.Namespace) -> None:
@@ -131,28 +135,48 @@ def _agent_spec(agent: str, kwargs_json: str):
 
 
 def evaluate_row(args: argparse.Namespace) -> None:
+    """A table row: the full Austin grid with its breakdown, laps, and optionally the novel tracks."""
     from f1tenth_h2h.atomic import write_json
     from f1tenth_h2h.evaluation.breakdown import breakdown, breakdown_markdown
     from f1tenth_h2h.evaluation.head_to_head import evaluate
-    from f1tenth_h2h.evaluation.tables import track_scenarios
+    from f1tenth_h2h.evaluation.tables import head_to_head_table, track_scenarios, unseen_opponent_table
     from f1tenth_h2h.evaluation.timed_trial import timed_trial
 
     spec = _agent_spec(args.agent, args.kwargs)
-    grid, _ = track_scenarios("Austin", "grid")
+    grid, _ = track_scenarios("Austin", "grid", limit=args.limit)
     t0 = time.time()
     res = evaluate(spec, grid, workers=args.workers, progress=True)
-    print(f"Austin grid: safety {res.summary['safety_pct']:.1f} %, overtakes {res.summary['overtake_pct']:.1f} %, "
-          f"mean speed {res.summary['mean_speed']:.2f} m/s ({time.time() - t0:.0f} s)")
+    print(f"Austin grid ({len(grid)}): safety {res.summary['safety_pct']:.1f} %, "
+          f"overtakes {res.summary['overtake_pct']:.1f} %, mean speed {res.summary['mean_speed']:.2f} m/s "
+          f"({time.time() - t0:.0f} s)")
     print(breakdown_markdown(res.records))
-    laps = {}
+    row = {"agent": args.agent, "kwargs": json.loads(args.kwargs), "limit": args.limit, "summary": res.summary,
+           "breakdown": breakdown(res.records)}
+    if args.tracks:
+        row["tracks"] = {r["track"]: r for r in head_to_head_table(spec, args.tracks, workers=args.workers,
+                                                                       limit=args.limit)}
+        for r in row["tracks"].values():
+            print(f"{r['track']} grid: safety {r['safety_pct']:.1f} %, overtakes {r['overtake_pct']:.1f} %")
+    if args.unseen:
+        row["unseen"] = {r["track"]: r for r in unseen_opponent_table(spec, args.unseen, workers=args.workers,
+                                                                          limit=args.limit)}
+        for r in row["unseen"].values():
+            print(f"Follow-the-Gap, {r['track']}: safety {r['safety_pct']:.1f} %, overtakes {r['overtake_pct']:.1f} %")
+    laps: dict[str, dict] = {}
+    by_start: dict[str, dict[str, dict]] = {}
     for track in args.laps:
-        r = timed_trial(spec, track)
-        laps[track] = {"completed": bool(r["completed"]), "lap_time": float(r["lap_time"]),
-                       "mean_speed": float(r["mean_speed"])}
-        print(f"lap {track}: " + (f"{r['lap_time']:.1f} s" if r["completed"] else "crash")
-              + f", {r['mean_speed']:.2f} m/s")
-    write_json(args.out, {"agent": args.agent, "kwargs": json.loads(args.kwargs), "summary": res.summary,
-                          "breakdown": breakdown(res.records), "laps": laps})
+        for s0 in args.starts:
+            r = timed_trial(spec, track, s0=s0)
+            lap = {"completed": bool(r["completed"]), "lap_time": float(r["lap_time"]),
+                   "mean_speed": float(r["mean_speed"])}
+            by_start.setdefault(track, {})[f"{s0:g}"] = lap
+            laps.setdefault(track, lap)  # the first start's lap: the row's lap column
+            print(f"lap {track} from s0 = {s0:g} m: " + (f"{r['lap_time']:.1f} s" if r["completed"] else "crash")
+                  + f", {r['mean_speed']:.2f} m/s")
+    done = sum(lap["completed"] for starts in by_start.values() for lap in starts.values())
+    if len(args.starts) > 1:
+        print(f"laps completed: {done} of {len(args.laps) * len(args.starts)}")
+    write_json(args.out, {**row, "laps": laps, "laps_by_start": by_start, "laps_completed": done})
 
 
 def passes(args: argparse.Namespace) -> None:
@@ -275,6 +299,14 @@ def main() -> None:
     e.add_argument("--kwargs", default="{}", help="agent options, JSON")
     e.add_argument("--out", required=True, help="row JSON")
     e.add_argument("--laps", nargs="*", default=list(PAPER_TRACKS))
+    e.add_argument("--starts", nargs="+", type=float, default=[0.0],
+                   help="standing starts (centre-line arc length, m) of each lap; the docs' rows use 0 100 200 300")
+    e.add_argument("--tracks", nargs="*", default=[], choices=NOVEL_TRACKS,
+                   help="also the full head-to-head grid (720) of these tracks")
+    e.add_argument("--unseen", nargs="*", default=[], choices=NOVEL_TRACKS,
+                   help="also the unseen Follow-the-Gap opponent's sets (240 each) of these tracks, and their pool")
+    e.add_argument("--limit", type=int, default=0,
+                   help="a seeded subset of this many scenarios of each set, for a quick look (0: all, as in the docs)")
     e.add_argument("--workers", type=int, default=2)
     g = sub.add_parser("passes", help="lateral room in the passes, per grid cell (f1tenth_h2h.evaluation.passes)")
     g.add_argument("--track", default="Austin")

@@ -576,6 +576,23 @@ def test_focus_visits_the_scenarios_the_start_fails_more_often(gru_ckpt, mixed_s
     assert _visiting_order(dataclasses.replace(config, focus=1, shuffle_scenarios=False), scenarios, gru_ckpt,
                            tmp_path / "unused.json") == scenarios
 
+    # a resume reads the failures back for the same start and set (here edited, to tell the two apart) ...
+    record = tmp_path / "focus.json"
+    doc = json.loads(record.read_text())
+    kept = next(i for i, sc in enumerate(scenarios) if sc.scenario_id not in failed)
+    record.write_text(json.dumps({**doc, "failed_index": [kept]}))
+    plain = dataclasses.replace(config, shuffle_scenarios=False)
+    assert [o.scenario_id for o in _visiting_order(plain, scenarios, gru_ckpt, record)].count(
+        scenarios[kept].scenario_id) == 3
+    # ... and evaluates the start again for another order of the set, or a record it cannot use
+    expected = {i: 3 if i in failed else 1 for i in counts}
+    for stored, visited in ((json.dumps({**doc, "failed_index": [kept]}), scenarios[::-1]),
+                            (json.dumps({**doc, "failed_index": [len(scenarios)]}), scenarios),
+                            ("not json", scenarios)):
+        record.write_text(stored)
+        order = _visiting_order(plain, visited, gru_ckpt, record)
+        assert {sc.scenario_id: [o.scenario_id for o in order].count(sc.scenario_id) for sc in scenarios} == expected
+
     run = finetune_ppo(gru_ckpt, tmp_path / "run", _config(mixed_scenario_file, focus=3, iterations=1),
                        progress=False)
     doc = json.loads((run.out_dir / "focus.json").read_text())

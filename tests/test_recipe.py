@@ -109,6 +109,37 @@ def test_ablation_select_scores_the_start_and_each_snapshot(tmp_path):
     assert missing.returncode != 0 and "snapshots" in missing.stderr
 
 
+@pytest.mark.paper_tracks
+def test_ablation_eval_row_adds_novel_tracks_unseen_opponent_and_lap_starts(tmp_path):
+    """`ablation_study.py eval` writes the docs' full row: Austin, the novel grids, the unseen pool, laps per start."""
+    from f1tenth_h2h.evaluation.head_to_head import evaluate
+    from f1tenth_h2h.evaluation.tables import track_scenarios
+    from f1tenth_h2h.evaluation.timed_trial import timed_trial
+
+    out = tmp_path / "row.json"
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "eval", "pure_pursuit", "--out", str(out),
+           "--limit", "2", "--tracks", "Hockenheim", "--unseen", "Hockenheim", "MoscowRaceway",
+           "--laps", "Hockenheim", "--starts", "0", "100", "--workers", "1"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    row = json.loads(out.read_text())
+    assert row["limit"] == 2 and row["summary"]["episodes"] == 2
+    assert list(row["tracks"]) == ["Hockenheim"] and row["tracks"]["Hockenheim"]["scenarios"] == 2
+    assert list(row["unseen"]) == ["Hockenheim", "MoscowRaceway", "all novel tracks"]
+    assert row["unseen"]["all novel tracks"]["scenarios"] == 4
+    # the same numbers as the library's own calls on the same subsets
+    hock = evaluate("pure_pursuit", track_scenarios("Hockenheim", "grid", limit=2)[0]).summary
+    assert row["tracks"]["Hockenheim"]["safety_pct"] == pytest.approx(hock["safety_pct"])
+    lap = timed_trial("pure_pursuit", "Hockenheim", s0=100.0)
+    assert list(row["laps_by_start"]["Hockenheim"]) == ["0", "100"]
+    assert row["laps_by_start"]["Hockenheim"]["100"]["completed"] == bool(lap["completed"])
+    assert row["laps"]["Hockenheim"] == row["laps_by_start"]["Hockenheim"]["0"]
+    assert row["laps_completed"] == sum(v["completed"] for v in row["laps_by_start"]["Hockenheim"].values())
+    assert "laps completed:" in done.stdout
+    wrong = subprocess.run(cmd[:6] + ["--tracks", "Monza"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert wrong.returncode != 0 and "Monza" in wrong.stderr
+
+
 def test_ablation_passes_reports_the_pass_geometry_per_cell(tmp_path):
     """`ablation_study.py passes` drives an agent over grid cells and writes each episode's pass geometry."""
     out = tmp_path / "passes.json"

@@ -22,6 +22,7 @@ Output folder (``out_dir``):
 * ``policy.ckpt``  the fine-tuned actor as an End2Race checkpoint (`save_policy`), at the end
 * ``snapshots/iter_NNNN.ckpt`` every ``snapshot_every`` iterations; ``tb/`` TensorBoard
 * ``focus.json``   with ``focus`` > 1: the scenarios the BC start failed, visited more often
+                   (a resume reads them back instead of evaluating the start again)
 """
 from __future__ import annotations
 
@@ -407,10 +408,13 @@ def _visiting_order(config: PPOConfig, scenarios: list, bc_path: Path, record: P
     from f1tenth_h2h.atomic import write_json
 
     if config.focus > 1:
-        failed = _start_failures(bc_path, scenarios)
-        write_json(record, {
-            "focus": config.focus, "scenarios": len(scenarios), "failed": len(failed),
-            "failed_ids": [scenarios[i].scenario_id or str(i) for i in failed]})
+        key = _focus_key(bc_path, scenarios)
+        failed = _stored_failures(record, key, len(scenarios))
+        if failed is None:
+            failed = _start_failures(bc_path, scenarios)
+            write_json(record, {
+                "focus": config.focus, "scenarios": len(scenarios), "failed": len(failed), "key": key,
+                "failed_index": failed.tolist(), "failed_ids": [scenarios[i].scenario_id or str(i) for i in failed]})
         repeats = np.ones(len(scenarios), np.int64)
         repeats[failed] = config.focus
         scenarios = [scenarios[i] for i in np.repeat(np.arange(len(scenarios)), repeats)]
@@ -418,6 +422,29 @@ def _visiting_order(config: PPOConfig, scenarios: list, bc_path: Path, record: P
         order = np.random.default_rng(config.seed).permutation(len(scenarios))
         scenarios = [scenarios[i] for i in order]
     return scenarios
+
+
+def _focus_key(bc_path: Path, scenarios: list) -> str:
+    """What the start's failures depend on: its weights, the scenarios in order, the simulator's version."""
+    from f1tenth_h2h import __version__
+    from f1tenth_h2h.fingerprints import short_hash
+
+    return short_hash({"bc_sha256": sha256_file(bc_path), "version": str(__version__),
+                       "scenarios": [sc.to_dict() for sc in scenarios]})
+
+
+def _stored_failures(record: Path, key: str, n: int) -> np.ndarray | None:
+    """The failures an earlier start of this run found (a resume), if ``record`` holds them for ``key``."""
+    import json
+
+    try:
+        doc = json.loads(record.read_text())
+        failed = [int(i) for i in doc["failed_index"]] if doc.get("key") == key else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # absent or unreadable: evaluate again
+    if failed is None or any(i < 0 or i >= n for i in failed):
+        return None
+    return np.asarray(failed, np.int64)
 
 
 def _start_failures(bc_path: Path, scenarios: list) -> np.ndarray:
