@@ -65,6 +65,11 @@ def main() -> None:
                        if (report / f"{name}.md").is_file())
     stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in record.get("stages", {}).items())
     ppo = info.get("ppo_config", {})
+    bc = record.get("preset", {}).get("bc") or {}
+    mirrored = (f" (a share {bc['mirror']:g} of the windows beyond {bc.get('mirror_distance', 0):g} m of the other car "
+                "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""
+    focus = (f" visiting the scenarios its start failed {ppo['focus']} times a pass (`focus`)"
+             if ppo.get("focus", 1) > 1 else "")
     lean = (f", its saved weights {1 - ppo['start_weight']:g} PPO's and {ppo['start_weight']:g} the BC start's "
             "(`start_weight`)") if ppo.get("start_weight") else ""
     card = f"""# Model card: `make_agent("end2race")`
@@ -79,7 +84,7 @@ opponent with no training. Loaded with `torch.load(weights_only=True)`.
 * from: `{_shown(policy)}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
   {'iterations' if info.get('stage') == 'ppo' else 'epochs'})
 * training: demonstrations of our teacher (the lattice expert with `keep_pace`, `side_bias`) and
-  noise-injected repeats on Austin's 720 scenarios, behaviour cloning, RecurrentPPO{lean}; see
+  noise-injected repeats on Austin's 720 scenarios, behaviour cloning{mirrored}, RecurrentPPO{focus}{lean}; see
   `docs/results.md` for the ablation.
 
 ## Its tables (full scenario grids, from the run's report)
