@@ -439,7 +439,7 @@ def _stored_failures(record: Path, key: str, n: int) -> np.ndarray | None:
 
     try:
         doc = json.loads(record.read_text())
-        failed = [int(i) for i in doc["failed_index"]] if doc.get("key") == key else None
+        failed = [int(i) for i in doc["failed_index"]] if isinstance(doc, dict) and doc.get("key") == key else None
     except (OSError, ValueError, KeyError, TypeError):
         return None  # absent or unreadable: evaluate again
     if failed is None or any(i < 0 or i >= n for i in failed):
