@@ -58,11 +58,11 @@ def _config(scenario_file, **kw):
     return PPOConfig(**base)
 
 
-def _policy(net, critic="shared"):
+def _policy(net, critic="shared", **options):
     from f1tenth_h2h.envs.observations import action_space
     from gymnasium import spaces
 
-    cls, kwargs = sb3_policy.policy_from_network(net, critic=critic)
+    cls, kwargs = sb3_policy.policy_from_network(net, critic=critic, **options)
     obs_space = spaces.Box(0.0, 30.0, (net.config.input_dim,), np.float32)
     policy = cls(obs_space, action_space(), lambda _: 1e-5, **kwargs)
     return sb3_policy.load_network_into_policy(policy, net)
@@ -132,6 +132,67 @@ def test_predict_with_episode_start_equals_a_fresh_state():
     carried, _ = policy.predict(obs[:, 5], state=state, episode_start=np.zeros(2), deterministic=True)
     np.testing.assert_allclose(after_reset, from_fresh, atol=1e-6)
     assert np.abs(carried - from_fresh).max() > 1e-6
+
+
+def _step_states(batch):
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    zeros = torch.zeros(1, batch, 420)
+    return RNNStates((zeros, zeros.clone()), (zeros.clone(), zeros.clone()))
+
+
+@pytest.mark.parametrize("critic", ["shared", "separate"])
+def test_correlated_exploration_keeps_the_gaussian_and_its_log_probs(critic):
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    torch.manual_seed(4)
+    net = End2RaceNet().eval()
+    rho, batch, steps = 0.9, 256, 30
+    policy = _policy(net, critic, action_std=(0.02, 0.3), noise_correlation=rho)
+    obs = _obs(batch, steps, seed=5)
+    states = _step_states(batch)
+    noise = []
+    with torch.no_grad():
+        for t in range(steps):
+            starts = torch.zeros(batch)
+            starts[: batch // 2] = float(t in (0, 15))  # half the worlds restart an episode at step 15
+            starts[batch // 2:] = float(t == 0)
+            actions, values, log_prob, next_states = policy(obs[:, t], states, starts)
+            _, want_values, _, want_states = RecurrentActorCriticPolicy.forward(policy, obs[:, t], states, starts, True)
+            dist, _ = policy.get_distribution(obs[:, t], states.pi, starts)
+            mean, std = dist.distribution.mean, dist.distribution.stddev
+            torch.testing.assert_close(values, want_values)  # the critic is the plain forward's
+            torch.testing.assert_close(next_states.pi[0], want_states.pi[0])
+            torch.testing.assert_close(next_states.vf[0], want_states.vf[0])
+            torch.testing.assert_close(log_prob, torch.distributions.Normal(mean, std).log_prob(actions).sum(-1))
+            noise.append((actions - mean) / std)
+            states = next_states
+    e = torch.stack(noise)  # (steps, batch, 2)
+    assert abs(e.std().item() - 1.0) < 0.05  # the marginal is the policy's Gaussian
+    lag1 = lambda a, b: torch.corrcoef(torch.stack([a.flatten(), b.flatten()]))[0, 1].item()
+    assert abs(lag1(e[1:15], e[:14]) - rho) < 0.05
+    assert abs(lag1(e[15, : batch // 2], e[14, : batch // 2])) < 0.15  # an episode start draws afresh
+    assert abs(lag1(e[15, batch // 2:], e[14, batch // 2:]) - rho) < 0.1
+    with torch.no_grad():  # deterministic actions stay the mean
+        actions, *_ = policy(obs[:, 0], _step_states(batch), torch.ones(batch), deterministic=True)
+        dist, _ = policy.get_distribution(obs[:, 0], _step_states(batch).pi, torch.ones(batch))
+    torch.testing.assert_close(actions, dist.distribution.mean)
+
+
+def test_uncorrelated_exploration_is_sb3s_own_sampling():
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    policy = _policy(End2RaceNet().eval())
+    obs, starts = _obs(8, 1, seed=6)[:, 0], torch.ones(8)
+    with torch.no_grad():
+        torch.manual_seed(7)
+        ours = policy(obs, _step_states(8), starts)
+        torch.manual_seed(7)
+        theirs = RecurrentActorCriticPolicy.forward(policy, obs, _step_states(8), starts)
+    torch.testing.assert_close(ours[0], theirs[0])
+    torch.testing.assert_close(ours[2], theirs[2])
+    with pytest.raises(PolicyError, match="noise_correlation"):
+        _policy(End2RaceNet(), noise_correlation=1.0)
 
 
 def test_unsupported_core_is_a_policy_error():
@@ -381,6 +442,27 @@ def test_resume_equals_an_uninterrupted_run(gru_ckpt, scenario_file, tmp_path, m
         assert all(torch.equal(got[k], want_policy[k]) for k in want_policy)
         actor = load_policy(tmp_path / run / "policy.ckpt")[0].state_dict()
         assert all(torch.equal(actor[k], want_actor[k]) for k in want_actor)
+
+
+def test_noise_tau_sets_the_rollouts_correlation_and_resumes(gru_ckpt, scenario_file, tmp_path, monkeypatch):
+    import math
+
+    from f1tenth_h2h.training import ppo
+
+    made = []
+    real_make = ppo._make_model
+    monkeypatch.setattr(ppo, "_make_model", lambda *a, **kw: made.append(real_make(*a, **kw)) or made[-1])
+    cfg = lambda n: _config(scenario_file, iterations=n, noise_tau=0.25)  # noqa: E731
+    ref = finetune_ppo(gru_ckpt, tmp_path / "ref", cfg(2), progress=False)
+    assert made[-1].policy.noise_correlation == pytest.approx(math.exp(-0.025 / 0.25))
+    plain = finetune_ppo(gru_ckpt, tmp_path / "plain", _config(scenario_file, iterations=2), progress=False)
+    assert made[-1].policy.noise_correlation == 0.0
+    assert _untimed(read_curve_rows(plain.curve_path)) != _untimed(read_curve_rows(ref.curve_path))
+    finetune_ppo(gru_ckpt, tmp_path / "a", cfg(1), progress=False)  # each rollout restarts the noise
+    finetune_ppo(gru_ckpt, tmp_path / "a", cfg(2), progress=False)
+    assert _untimed(read_curve_rows(tmp_path / "a" / "curve.csv")) == _untimed(read_curve_rows(ref.curve_path))
+    with pytest.raises(TrainingError, match="noise_tau"):
+        PPOConfig(noise_tau=-0.1)
 
 
 def test_snapshots_do_not_change_the_run(gru_ckpt, scenario_file, tmp_path):

@@ -26,6 +26,14 @@ Critic (``critic=`` option):
   cannot pull the BC features around (its gradient stops at the head).
 * ``"separate"``: the critic has its own encoder and recurrent core, initialised from
   the BC weights; more capacity for the value, twice the recurrent compute.
+
+Exploration (``noise_correlation=`` option): SB3 samples the rollout's Gaussian afresh at
+every step. At 40 Hz such noise averages out within a fraction of a second, so it barely
+moves the car off the policy's own line: the lane change, which decides a pass, is never
+explored. With a correlation ``rho`` each world's standard normal draw follows
+``e_t = rho * e_(t-1) + sqrt(1 - rho**2) * n_t`` (an Ornstein-Uhlenbeck process, restarted
+at every episode start), so every step keeps the same Gaussian marginal, and with it the
+log-probabilities PPO's ratio uses, while the deviations last ``-dt / ln(rho)`` seconds.
 """
 from __future__ import annotations
 
@@ -35,6 +43,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
@@ -103,12 +112,15 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
         network: the `NetworkConfig` as a dict (core ``gru`` or ``lstm``).
         critic: ``"shared"`` (value head on the detached actor features) or ``"separate"``.
         action_std: initial Gaussian std per action dimension (steer rad, speed m/s).
+        noise_correlation: step-to-step correlation of the rollout's exploration noise, in
+            ``[0, 1)`` (0 = a fresh draw every step, SB3's; see the module docstring).
         **kwargs: passed on to `RecurrentActorCriticPolicy` (not the architecture ones).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule,
                  network: dict[str, Any] | None = None, critic: str = "shared",
-                 action_std: tuple[float, float] = DEFAULT_ACTION_STD, **kwargs: Any) -> None:
+                 action_std: tuple[float, float] = DEFAULT_ACTION_STD, noise_correlation: float = 0.0,
+                 **kwargs: Any) -> None:
         config = NetworkConfig.from_dict(network) if network is not None else NetworkConfig()
         if config.core not in SUPPORTED_CORES:
             raise PolicyError(f"PPO fine-tuning supports End2Race cores {SUPPORTED_CORES}; "
@@ -126,8 +138,12 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
             raise PolicyError(f"End2RacePolicy sets {clash} itself (the End2Race architecture); do not pass them")
         if kwargs.get("use_sde"):
             raise PolicyError("End2RacePolicy explores with a plain Gaussian; use_sde is not supported")
+        if not (isinstance(noise_correlation, (int, float)) and 0.0 <= noise_correlation < 1.0):
+            raise PolicyError(f"noise_correlation must be a number in [0, 1), got {noise_correlation!r}")
         self.network_config = config
         self.critic_mode = critic
+        self.noise_correlation = float(noise_correlation)
+        self._noise: th.Tensor | None = None  # each world's current standard normal draw
         shared = critic == "shared"
         super().__init__(
             observation_space, action_space, lr_schedule,
@@ -151,6 +167,36 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
             self.log_std.copy_(th.log(th.tensor(std, dtype=th.float32)))
         self.to(self.device)
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def forward(self, obs: th.Tensor, lstm_states, episode_starts: th.Tensor, deterministic: bool = False):
+        """sb3-contrib's forward pass; with ``noise_correlation`` the sampled action's noise is
+        the worlds' running Ornstein-Uhlenbeck draw instead of a fresh one."""
+        if self.noise_correlation == 0.0 or deterministic:
+            return super().forward(obs, lstm_states, episode_starts, deterministic)
+        features = self.extract_features(obs)
+        pi_features, vf_features = (features, features) if self.share_features_extractor else features
+        latent_pi, states_pi = self._process_sequence(pi_features, lstm_states.pi, episode_starts, self.lstm_actor)
+        if self.lstm_critic is not None:  # "separate": the critic's own recurrent core
+            latent_vf, states_vf = self._process_sequence(vf_features, lstm_states.vf, episode_starts, self.lstm_critic)
+        else:  # "shared": the actor's features, detached
+            latent_vf, states_vf = latent_pi.detach(), (states_pi[0].detach(), states_pi[1].detach())
+        values = self.value_net(self.mlp_extractor.forward_critic(latent_vf))
+        distribution = self._get_action_dist_from_latent(self.mlp_extractor.forward_actor(latent_pi))
+        gaussian = distribution.distribution
+        actions = gaussian.mean + gaussian.stddev * self._correlated_noise(gaussian.mean, episode_starts)
+        log_prob = distribution.log_prob(actions)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob, RNNStates(states_pi, states_vf)
+
+    def _correlated_noise(self, like: th.Tensor, episode_starts: th.Tensor) -> th.Tensor:
+        """Each world's next standard normal draw: AR(1) with ``noise_correlation``, fresh at an episode start."""
+        fresh = th.randn_like(like)
+        if self._noise is None or self._noise.shape != like.shape:
+            self._noise = fresh
+            return fresh
+        rho = self.noise_correlation
+        restart = episode_starts.reshape(-1, 1).to(like.dtype)
+        self._noise = restart * fresh + (1.0 - restart) * (rho * self._noise + math.sqrt(1.0 - rho * rho) * fresh)
+        return self._noise
 
     @staticmethod
     def _process_sequence(features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor],
@@ -182,7 +228,8 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
 
 
 def policy_from_network(
-    net: End2RaceNet | NetworkConfig, critic: str = "shared", action_std: tuple[float, float] = DEFAULT_ACTION_STD
+    net: End2RaceNet | NetworkConfig, critic: str = "shared", action_std: tuple[float, float] = DEFAULT_ACTION_STD,
+    noise_correlation: float = 0.0,
 ) -> tuple[type[End2RacePolicy], dict[str, Any]]:
     """``(policy_class, policy_kwargs)`` for ``RecurrentPPO`` with ``net``'s architecture.
 
@@ -193,7 +240,10 @@ def policy_from_network(
     if config.core not in SUPPORTED_CORES:
         raise PolicyError(f"PPO fine-tuning supports End2Race cores {SUPPORTED_CORES}; "
                           f"this network's core is {config.core!r}")
-    return End2RacePolicy, {"network": config.to_dict(), "critic": critic, "action_std": tuple(map(float, action_std))}
+    kwargs = {"network": config.to_dict(), "critic": critic, "action_std": tuple(map(float, action_std))}
+    if noise_correlation:
+        kwargs["noise_correlation"] = float(noise_correlation)
+    return End2RacePolicy, kwargs
 
 
 def _pairs(policy: End2RacePolicy, net: End2RaceNet) -> list[tuple[nn.Module, nn.Module]]:
@@ -253,11 +303,13 @@ def pull_policy_toward(policy: End2RacePolicy, net: End2RaceNet, weight: float) 
 
 
 def recurrent_ppo_from_network(net: End2RaceNet, env: Any, critic: str = "shared",
-                               action_std: tuple[float, float] = DEFAULT_ACTION_STD, **ppo_kwargs: Any):
+                               action_std: tuple[float, float] = DEFAULT_ACTION_STD, noise_correlation: float = 0.0,
+                               **ppo_kwargs: Any):
     """A ``RecurrentPPO`` on ``env`` whose actor starts as ``net`` (fresh value head)."""
     from sb3_contrib import RecurrentPPO
 
-    policy_class, policy_kwargs = policy_from_network(net, critic=critic, action_std=action_std)
+    policy_class, policy_kwargs = policy_from_network(net, critic=critic, action_std=action_std,
+                                                      noise_correlation=noise_correlation)
     policy_kwargs.update(ppo_kwargs.pop("policy_kwargs", {}) or {})
     model = RecurrentPPO(policy_class, env, policy_kwargs=policy_kwargs, **ppo_kwargs)
     load_network_into_policy(model.policy, net)

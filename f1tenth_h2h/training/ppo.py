@@ -88,6 +88,10 @@ class PPOConfig:
         action_std: initial Gaussian std (steer rad, speed m/s).
         learn_std: learn the std (True) or keep it at ``action_std`` (a fixed exploration
             noise: short runs stay stable, as a learned std tends to grow on noisy advantages).
+        noise_tau: correlation time in seconds of the rollouts' exploration noise (an
+            Ornstein-Uhlenbeck draw per world with the same Gaussian marginal,
+            `f1tenth_h2h.policies.sb3_policy`); 0 = a fresh draw every step (SB3's and the
+            paper's). Fresh draws at 40 Hz average out before they move the car off its line.
         value_warmup: first iterations that train only the fresh value head (the actor and
             std frozen), so the first policy updates use advantages of a fitted critic;
             their curve rows are the BC policy's own rollouts, a "before" baseline.
@@ -160,6 +164,7 @@ class PPOConfig:
     target_kl: float | None = None
     action_std: tuple[float, float] = (0.05, 0.5)
     learn_std: bool = True
+    noise_tau: float = 0.0
     value_warmup: int = 0
     warmup_until_ev: float | None = None
     max_value_warmup: int = 8
@@ -216,6 +221,9 @@ class PPOConfig:
                                                    and 0.0 < self.average_decay < 1.0):
             raise TrainingError("PPOConfig.average_decay must be None or a float in (0, 1), "
                                 f"got {self.average_decay!r}")
+        if isinstance(self.noise_tau, bool) or not (isinstance(self.noise_tau, (int, float))
+                                                    and math.isfinite(self.noise_tau) and self.noise_tau >= 0):
+            raise TrainingError(f"PPOConfig.noise_tau must be a number of seconds >= 0, got {self.noise_tau!r}")
         for name in ("start_weight", "anchor_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
@@ -541,6 +549,7 @@ def _make_model(net, env, config: PPOConfig, device: str, steps_per_iter: int):
 
     model = recurrent_ppo_from_network(
         net, env, critic=config.critic, action_std=config.action_std,
+        noise_correlation=math.exp(-env.worlds.config.control_dt / config.noise_tau) if config.noise_tau else 0.0,
         learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
         n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
         clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
