@@ -70,6 +70,8 @@ def main() -> None:
                 "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""
     focus = (f" visiting the scenarios its start failed {ppo['focus']} times a pass (`focus`)"
              if ppo.get("focus", 1) > 1 else "")
+    if ppo.get("noise_tau"):
+        focus += f"{',' if focus else ''} exploring with noise correlated over {ppo['noise_tau']:g} s (`noise_tau`)"
     lean = (f", its saved weights {1 - ppo['start_weight']:g} PPO's and {ppo['start_weight']:g} the BC start's "
             "(`start_weight`)") if ppo.get("start_weight") else ""
     card = f"""# Model card: `make_agent("end2race")`
