@@ -68,10 +68,11 @@ def main() -> None:
     bc = record.get("preset", {}).get("bc") or {}
     mirrored = (f" (a share {bc['mirror']:g} of the windows beyond {bc.get('mirror_distance', 0):g} m of the other car "
                 "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""
-    focus = (f" visiting the scenarios its start failed {ppo['focus']} times a pass (`focus`)"
-             if ppo.get("focus", 1) > 1 else "")
+    ppo_options = ([f"visiting the scenarios its start failed {ppo['focus']} times a pass (`focus`)"]
+                   if ppo.get("focus", 1) > 1 else [])
     if ppo.get("noise_tau"):
-        focus += f"{',' if focus else ''} exploring with noise correlated over {ppo['noise_tau']:g} s (`noise_tau`)"
+        ppo_options.append(f"exploring with noise correlated over {ppo['noise_tau']:g} s (`noise_tau`)")
+    focus = f" {', '.join(ppo_options)}" if ppo_options else ""
     lean = (f", its saved weights {1 - ppo['start_weight']:g} PPO's and {ppo['start_weight']:g} the BC start's "
             "(`start_weight`)") if ppo.get("start_weight") else ""
     card = f"""# Model card: `make_agent("end2race")`

@@ -190,11 +190,11 @@ class End2RacePolicy(RecurrentActorCriticPolicy):
     def _correlated_noise(self, like: th.Tensor, episode_starts: th.Tensor) -> th.Tensor:
         """Each world's next standard normal draw: AR(1) with ``noise_correlation``, fresh at an episode start."""
         fresh = th.randn_like(like)
-        if self._noise is None or self._noise.shape != like.shape:
-            self._noise = fresh
-            return fresh
+        if self._noise is None or self._noise.shape != like.shape:  # the first step: every world starts
+            self._noise, restart = th.zeros_like(like), th.ones_like(like[:, :1])
+        else:
+            restart = episode_starts.reshape(-1, 1).to(like.dtype)
         rho = self.noise_correlation
-        restart = episode_starts.reshape(-1, 1).to(like.dtype)
         self._noise = restart * fresh + (1.0 - restart) * (rho * self._noise + math.sqrt(1.0 - rho * rho) * fresh)
         return self._noise
 
