@@ -189,18 +189,20 @@ PRESETS: dict[str, Preset] = {
         # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1);
         # the saved policy is a running average of the iterates (decay 0.7 an iteration): the same
         # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread; and it leans
-        # half way back to the BC start in weight space (WiSE-FT): 86.2 / 83.3 on Austin against 84.6 /
+        # back toward the BC start in weight space (WiSE-FT), half way: 86.2 / 83.3 on Austin against 84.6 /
         # 81.4 for PPO's own weights and 81.8 / 80.4 for BC's, with BC's laps kept; over three seeds
         # a mean of 81.6 against 73.5, every lap completed (eighth round); the scenarios the BC start
         # fails (a collision or a follow) are visited 3x a pass: for two seeds +1.4 points of Austin
         # safety, fewer wall hits, safer on every novel track, 91.4 / 92.1 % against the unseen
         # opponent against 87.6 / 88.2 (tenth round); the exploration noise is correlated over 0.25 s
         # (an Ornstein-Uhlenbeck draw per world, the same std), so it moves the car off its line long
-        # enough to try another pass: 88.6 / 87.6 % Austin safety for two seeds against 82.9 (twelfth round)
-        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=16, n_epochs=4, batch_size=2560, lr=3e-5,
+        # enough to try another pass: 88.6 / 87.6 % Austin safety for two seeds against 82.9 (twelfth round);
+        # with it, 24 iterations (1.5 passes over the repeated set) and a lean of 0.3 back to the start,
+        # not 0.5: 91.5 / 84.9 on Austin against 88.6 / 84.3 (thirteenth round)
+        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=24, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
-                      snapshot_every=0, average_decay=0.7, start_weight=0.5, focus=3, noise_tau=0.25),
+                      snapshot_every=0, average_decay=0.7, start_weight=0.3, focus=3, noise_tau=0.25),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
                            shuffle_scenarios=True, variant="lstm", snapshot_every=0),
