@@ -53,8 +53,8 @@ def test_presets_are_complete_and_paper_scale_is_the_papers():
     assert get_preset("quick").expert_kwargs and get_preset("quick").demo_noise_repeats == 1
     assert get_preset("quick").dagger_rounds == 0 == get_preset("quick_paper").dagger_rounds
     assert get_preset("smoke").dagger_rounds == 1  # the DAgger stage stays exercised end to end
-    # ours leans PPO 0.3 of the way back to its BC start (WiSE-FT); the paper method saves PPO's own weights
-    assert get_preset("quick").ppo.start_weight == 0.3
+    # ours leans PPO half way back to its BC start (WiSE-FT); the paper method saves PPO's own weights
+    assert get_preset("quick").ppo.start_weight == 0.5
     assert get_preset("quick_paper").ppo.start_weight == 0.0 == get_preset("paper").ppo.start_weight
     # the paper's exploration std in the paper method, our smaller one in ours
     assert get_preset("quick_paper").ppo.action_std == (0.05, 0.5) == get_preset("paper").ppo.action_std

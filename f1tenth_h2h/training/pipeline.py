@@ -197,12 +197,12 @@ PRESETS: dict[str, Preset] = {
         # opponent against 87.6 / 88.2 (tenth round); the exploration noise is correlated over 0.25 s
         # (an Ornstein-Uhlenbeck draw per world, the same std), so it moves the car off its line long
         # enough to try another pass: 88.6 / 87.6 % Austin safety for two seeds against 82.9 (twelfth round);
-        # with it, 24 iterations (1.5 passes over the repeated set) and a lean of 0.3 back to the start,
-        # not 0.5: 91.5 / 84.9 on Austin against 88.6 / 84.3 (thirteenth round)
+        # with it, 24 iterations (1.5 passes over the repeated set): 91.1 / 86.0 on Austin against 88.6 /
+        # 84.3, faster laps; a lean of 0.3 back to the start is 91.5 / 84.9 (thirteenth round)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=24, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
-                      snapshot_every=0, average_decay=0.7, start_weight=0.3, focus=3, noise_tau=0.25),
+                      snapshot_every=0, average_decay=0.7, start_weight=0.5, focus=3, noise_tau=0.25),
         ppo_lstm=PPOConfig(n_envs=64, n_steps=320, iterations=4, n_epochs=4, batch_size=2560, lr=3e-5,
                            action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, critic_lr_scale=30.0,
                            shuffle_scenarios=True, variant="lstm", snapshot_every=0),
