@@ -72,7 +72,7 @@ def main() -> None:
                    if ppo.get("focus", 1) > 1 else [])
     if ppo.get("noise_tau"):
         ppo_options.append(f"exploring with noise correlated over {ppo['noise_tau']:g} s (`noise_tau`)")
-    focus = f" {', '.join(ppo_options)}" if ppo_options else ""
+    ppo_clause = f" {', '.join(ppo_options)}" if ppo_options else ""
     lean = (f", its saved weights {1 - ppo['start_weight']:g} PPO's and {ppo['start_weight']:g} the BC start's "
             "(`start_weight`)") if ppo.get("start_weight") else ""
     card = f"""# Model card: `make_agent("end2race")`
@@ -87,7 +87,7 @@ opponent with no training. Loaded with `torch.load(weights_only=True)`.
 * from: `{_shown(policy)}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
   {'iterations' if info.get('stage') == 'ppo' else 'epochs'})
 * training: demonstrations of our teacher (the lattice expert with `keep_pace`, `side_bias`) and
-  noise-injected repeats on Austin's 720 scenarios, behaviour cloning{mirrored}, RecurrentPPO{focus}{lean}; see
+  noise-injected repeats on Austin's 720 scenarios, behaviour cloning{mirrored}, RecurrentPPO{ppo_clause}{lean}; see
   `docs/results.md` for the ablation.
 
 ## Its tables (full scenario grids, from the run's report)

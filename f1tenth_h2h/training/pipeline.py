@@ -189,7 +189,7 @@ PRESETS: dict[str, Preset] = {
         # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1);
         # the saved policy is a running average of the iterates (decay 0.7 an iteration): the same
         # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread; and it leans
-        # back toward the BC start in weight space (WiSE-FT), half way: 86.2 / 83.3 on Austin against 84.6 /
+        # half way back to the BC start in weight space (WiSE-FT): 86.2 / 83.3 on Austin against 84.6 /
         # 81.4 for PPO's own weights and 81.8 / 80.4 for BC's, with BC's laps kept; over three seeds
         # a mean of 81.6 against 73.5, every lap completed (eighth round); the scenarios the BC start
         # fails (a collision or a follow) are visited 3x a pass: for two seeds +1.4 points of Austin
