@@ -187,6 +187,37 @@ def test_env_rewards_closeness_to_the_other_car(track):
         assert r1[agent] - r0[agent] == pytest.approx(-0.07 * (1 - gap / 2.0), abs=1e-9)
 
 
+def test_lead_bonus_is_paid_for_taking_the_lead_and_taken_back_for_losing_it():
+    r = RewardConfig(lead=0.5)
+    got = r(np.zeros((2, 2)), np.zeros((2, 2), bool), lead_change=np.array([[1, -1], [0, 0]]))
+    np.testing.assert_allclose(got, [[0.5, -0.5], [0.0, 0.0]])
+    with pytest.raises(ValueError, match="lead change"):
+        r(np.zeros(2), np.zeros(2, bool))
+    with pytest.raises(ValueError, match="lead must be"):
+        RewardConfig(lead=-1.0)
+
+
+def test_env_pays_the_lead_bonus_once_for_passing_a_parked_car(track):
+    """The ego drives past a parked opponent 1 m ahead on the right-hand line: over the episode its
+    rewards exceed the paper's by ``lead`` exactly (paid when it leads by a car length), the
+    opponent's fall short by as much, and the episode ends as an overtake."""
+    sc = [scenario(delta_s0=1.0, r_opp="right", duration=1.2)]
+    plain = H2HParallelEnv(track, sc, beam_stride=8)
+    lead = H2HParallelEnv(track, sc, beam_stride=8, reward=RewardConfig(lead=0.25))
+    totals = []
+    for env in (plain, lead):
+        env.reset(seed=0)
+        total, infos = {"ego": 0.0, "opponent": 0.0}, {}
+        while env.agents:
+            _, rew, _, _, infos = env.step({"ego": np.array([0.0, 2.0]), "opponent": np.zeros(2)})
+            for agent in total:
+                total[agent] += rew[agent]
+        totals.append(total)
+        assert infos["ego"]["outcome"] == "overtake"
+    assert totals[1]["ego"] - totals[0]["ego"] == pytest.approx(0.25)
+    assert totals[1]["opponent"] - totals[0]["opponent"] == pytest.approx(-0.25)
+
+
 def test_outcome_rules():
     assert episode_outcome(gap=0.6, collision_kinds=(None, None))["outcome"] == "overtake"
     assert episode_outcome(gap=0.5, collision_kinds=(None, None))["outcome"] == "follow"

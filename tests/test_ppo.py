@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import PolicyError, TrainingError
 from f1tenth_h2h.policies.checkpoint import load_policy, save_policy
 from f1tenth_h2h.policies.network import End2RaceNet, NetworkConfig, count_parameters, variant_config
@@ -463,6 +464,14 @@ def test_noise_tau_sets_the_rollouts_correlation_and_resumes(gru_ckpt, scenario_
     assert _untimed(read_curve_rows(tmp_path / "a" / "curve.csv")) == _untimed(read_curve_rows(ref.curve_path))
     with pytest.raises(TrainingError, match="noise_tau"):
         PPOConfig(noise_tau=-0.1)
+
+
+def test_reward_options_reach_the_env_and_bad_ones_are_named():
+    cfg = PPOConfig(reward_lead=0.5, reward_near=0.01)
+    assert (cfg.reward().lead, cfg.reward().near) == (0.5, 0.01)
+    assert PPOConfig().reward() == RewardConfig()  # the paper's reward by default
+    with pytest.raises(TrainingError, match="reward_.*lead must be"):
+        PPOConfig(reward_lead=-1.0)
 
 
 def test_snapshots_do_not_change_the_run(gru_ckpt, scenario_file, tmp_path):

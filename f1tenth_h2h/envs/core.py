@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from f1tenth_h2h.envs.opponents import OpponentPool
-from f1tenth_h2h.envs.outcomes import episode_outcome
+from f1tenth_h2h.envs.outcomes import CAR_LENGTH, episode_outcome
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import EnvError, ScenarioError
 from f1tenth_h2h.observations import full_observations, select
@@ -216,6 +216,7 @@ class HeadToHeadWorlds:
         res = self.sim.step(actions)
         self._collision = res.collision
         st = self.stats
+        ahead_before = self._ego_ahead() if self.reward.lead > 0 else None
         xy = res.state[..., [dynamics.X, dynamics.Y]]
         s, d = self.track.centerline.project(xy, s_hint=st.s, window=FRENET_WINDOW)
         gained = self.track.centerline.progress(st.s, s)
@@ -227,7 +228,11 @@ class HeadToHeadWorlds:
         st.steps += 1
         collided = res.collision != NO_COLLISION
         separation = np.hypot(*(xy[:, EGO] - xy[:, OPPONENT]).T)[:, None] if self.reward.near > 0 else None
-        rewards = self.reward(gained, collided, separation)  # separation (N, 1): both cars' near term
+        lead_change = None
+        if ahead_before is not None:  # the ego's change of lead, and the opponent's the opposite
+            change = self._ego_ahead().astype(np.int64) - ahead_before
+            lead_change = np.stack([change, -change], axis=1)
+        rewards = self.reward(gained, collided, separation, lead_change)  # separation (N, 1): both cars' near term
         fault = np.array([f is not None for f in faults]) if faults else np.zeros(self.n_worlds, bool)
         terminated = collided.any(axis=1) | fault
         truncated = (st.steps >= st.max_steps) & ~terminated
@@ -236,6 +241,11 @@ class HeadToHeadWorlds:
             outcomes[w] = self.outcome(w, fault=faults[w] if faults else None)
         self._obs = self.observations()
         return self._obs, rewards, terminated, truncated, outcomes
+
+    def _ego_ahead(self) -> np.ndarray:
+        """``(N,)`` whether each world's ego leads by an overtake's margin (`CAR_LENGTH`) now."""
+        st = self.stats
+        return st.progress[:, EGO] - st.delta_s0 - st.progress[:, OPPONENT] >= CAR_LENGTH
 
     def step_ego(self, ego_actions: np.ndarray, *, active: np.ndarray | None = None,
                  before_step: Callable[[np.ndarray], None] | None = None):

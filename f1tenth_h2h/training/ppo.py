@@ -120,9 +120,10 @@ class PPOConfig:
         variant: if set, the BC checkpoint must be this End2Race variant (e.g. ``"gru"``).
         network: with ``variant``, `NetworkConfig` field overrides the checkpoint must also
             have (as `BCConfig.network`), e.g. ``{"mixture": 3}``.
-        reward_progress, reward_collision, reward_time, reward_near, reward_near_distance: the
-            env's `RewardConfig` (``reward_near`` 0, the paper's reward, leaves out the penalty
-            for driving close to the other car).
+        reward_progress, reward_collision, reward_time, reward_near, reward_near_distance,
+            reward_lead: the env's `RewardConfig` (``reward_near`` and ``reward_lead`` 0, the
+            paper's reward, leave out the penalty for driving close to the other car and the
+            bonus for taking the lead).
         device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
         seed: seeds the model, the scenario noise and the env.
         snapshot_every: also save an End2Race checkpoint every this many iterations (0 = never).
@@ -181,6 +182,7 @@ class PPOConfig:
     reward_time: float = _REWARD.time
     reward_near: float = _REWARD.near
     reward_near_distance: float = _REWARD.near_distance
+    reward_lead: float = _REWARD.lead
     device: str = "auto"
     seed: int = 0
     snapshot_every: int = 50
@@ -238,7 +240,7 @@ class PPOConfig:
 
     def reward(self) -> RewardConfig:
         return RewardConfig(progress=self.reward_progress, collision=self.reward_collision, time=self.reward_time,
-                            near=self.reward_near, near_distance=self.reward_near_distance)
+                            near=self.reward_near, near_distance=self.reward_near_distance, lead=self.reward_lead)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
