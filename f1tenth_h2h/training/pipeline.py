@@ -182,23 +182,17 @@ PRESETS: dict[str, Preset] = {
         # the transformer costs ~10x the GRU per epoch on a CPU, and no/linear normalisation change
         # little: paper preset only; the LSTM is what the LSTM PPO run starts from
         ablation=("mlp", "lstm"), ablation_epochs=8,
-        # critic at 30x the actor's rate, value-only warm-up until it explains 30 % of the returns;
-        # exploration std 0.015 rad / 0.2 m/s: at the paper's 0.05 / 0.5 the noisy rollouts crash
-        # 20 points more often than the policy itself, and PPO learns to slow down (docs/results.md);
-        # the update on 80-step sequences from the stored states: 2.2x the samples/s; on the policy
-        # within the spread of seeds (Austin safety 79.4 / 79.0 / 71.4 for seeds 0-2, start 77.1);
-        # the saved policy is a running average of the iterates (decay 0.7 an iteration): the same
-        # three seeds give 78.2 / 76.9 / 75.6, the same mean with a third of the spread; and it leans
-        # half way back to the BC start in weight space (WiSE-FT): 86.2 / 83.3 on Austin against 84.6 /
-        # 81.4 for PPO's own weights and 81.8 / 80.4 for BC's, with BC's laps kept; over three seeds
-        # a mean of 81.6 against 73.5, every lap completed (eighth round); the scenarios the BC start
-        # fails (a collision or a follow) are visited 3x a pass: for two seeds +1.4 points of Austin
-        # safety, fewer wall hits, safer on every novel track, 91.4 / 92.1 % against the unseen
-        # opponent against 87.6 / 88.2 (tenth round); the exploration noise is correlated over 0.25 s
-        # (an Ornstein-Uhlenbeck draw per world, the same std), so it moves the car off its line long
-        # enough to try another pass: 88.6 / 87.6 % Austin safety for two seeds against 82.9 (twelfth round);
-        # with it, 24 iterations (1.5 passes over the repeated set): 91.1 / 86.0 on Austin against 88.6 /
-        # 84.3, faster laps; a lean of 0.3 back to the start is 91.5 / 84.9 (thirteenth round)
+        # PPO, each choice measured one at a time on the full Austin grid (docs/results.md, the
+        # rounds named): the critic at 30x the actor's rate with a value-only warm-up until it
+        # explains 30 % of the returns (the unfitted critic); a fixed exploration std, 0.015 rad /
+        # 0.2 m/s (at the paper's 0.05 / 0.5 the rollouts crash and PPO learns to slow down); the
+        # update on 80-step sequences from the stored states (2.2x the samples/s); a running
+        # average of the iterates (decay 0.7: a third of the seed spread, sixth round); the saved
+        # policy half way back to the BC start in weight space (WiSE-FT; eighth and thirteenth
+        # rounds); the start's failures visited 3x a pass (tenth); exploration noise correlated
+        # over 0.25 s (twelfth); 24 iterations (91.1 / 86.0 on Austin against 88.6 / 84.3 for 16;
+        # thirteenth). The paper's reward: a bonus for the lead (`reward_lead`) drives faster
+        # laps but less safely on Austin (fourteenth round)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=24, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
