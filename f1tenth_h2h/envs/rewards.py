@@ -25,9 +25,10 @@ class RewardConfig:
             back when it falls behind again (``ℓ_t`` = 1 while the ego leads by the overtake
             margin of `f1tenth_h2h.envs.outcomes`, else 0; the opponent's change is the
             opposite). ``ℓ`` is a potential, so an episode started behind earns ``lead`` in
-            all exactly when it ends as an overtake. With the paper's reward, staying behind a car at 85 % of one's pace
-            costs only the 0.01/m of progress not made, against 3 for a collision: PPO learns
-            to follow, and this term prices the pass itself (0 in the paper).
+            all exactly when it ends as an overtake. Under the paper's reward, following a car
+            at 85 % of one's pace costs only the 0.01/m of progress not made, against 3 for a
+            collision; this term prices the pass itself (0 in the paper; measured in
+            docs/results.md, fourteenth round: faster driving, Austin's safety unchanged).
     """
 
     progress: float = 0.01
