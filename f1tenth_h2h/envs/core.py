@@ -242,10 +242,14 @@ class HeadToHeadWorlds:
         self._obs = self.observations()
         return self._obs, rewards, terminated, truncated, outcomes
 
+    def _gap(self, w: int | slice = slice(None)):
+        """Metres the ego of world(s) ``w`` is ahead of its opponent along the centerline (negative behind)."""
+        st = self.stats
+        return st.progress[w, EGO] - st.delta_s0[w] - st.progress[w, OPPONENT]
+
     def _ego_ahead(self) -> np.ndarray:
         """``(N,)`` whether each world's ego leads by an overtake's margin (`CAR_LENGTH`) now."""
-        st = self.stats
-        return st.progress[:, EGO] - st.delta_s0 - st.progress[:, OPPONENT] >= CAR_LENGTH
+        return self._gap() >= CAR_LENGTH
 
     def step_ego(self, ego_actions: np.ndarray, *, active: np.ndarray | None = None,
                  before_step: Callable[[np.ndarray], None] | None = None):
@@ -283,7 +287,7 @@ class HeadToHeadWorlds:
         behind), the quantity the episode outcome is decided on.
         """
         st = self.stats
-        gap = st.progress[:, EGO] - st.delta_s0 - st.progress[:, OPPONENT]
+        gap = self._gap()
         t = st.steps * self.config.control_dt
         columns = (st.progress[:, EGO].tolist(), st.progress[:, OPPONENT].tolist(), gap.tolist(), t.tolist())
         return [{"progress": p, "opponent_progress": q, "gap": g, "time": tw} for p, q, g, tw in zip(*columns)]
@@ -292,7 +296,7 @@ class HeadToHeadWorlds:
         """The outcome record of world ``w`` as it stands now."""
         st = self.stats
         code = self._collision[w]
-        gap = float(st.progress[w, EGO] - st.delta_s0[w] - st.progress[w, OPPONENT])
+        gap = float(self._gap(w))
         n = max(int(st.steps[w]), 1)
         out = episode_outcome(
             gap=gap,
