@@ -20,19 +20,24 @@ ZERO = list(DEFAULT_OFFSETS).index(0.0)
 FULL = len(DEFAULT_SPEED_SCALES) - 1
 
 
-@pytest.fixture(scope="module")
-def stadium() -> ReferenceLine:
-    """A 100 m straight and two r = 20 m half circles: profile speed 7.5 m/s everywhere."""
-    t = np.linspace(0, math.pi, 60, endpoint=False)
+def _oval(straight: float, radius: float, n_straight: int, n_bend: int) -> ReferenceLine:
+    """Two straights along x joined by half circles, with the paper's speed profile."""
+    t = np.linspace(0, math.pi, n_bend, endpoint=False)
     pts = np.concatenate([
-        np.stack([np.linspace(0, 100, 100, endpoint=False), np.zeros(100)], axis=1),
-        np.stack([100 + 20 * np.sin(t), 20 - 20 * np.cos(t)], axis=1),
-        np.stack([np.linspace(100, 0, 100, endpoint=False), np.full(100, 40.0)], axis=1),
-        np.stack([-20 * np.sin(t), 20 + 20 * np.cos(t)], axis=1),
+        np.stack([np.linspace(0, straight, n_straight, endpoint=False), np.zeros(n_straight)], axis=1),
+        np.stack([straight + radius * np.sin(t), radius - radius * np.cos(t)], axis=1),
+        np.stack([np.linspace(straight, 0, n_straight, endpoint=False), np.full(n_straight, 2 * radius)], axis=1),
+        np.stack([-radius * np.sin(t), radius + radius * np.cos(t)], axis=1),
     ])
     curve = ClosedCurve(pts)
     v = speed_profile(curve.curvature, curve.ds)
     return ReferenceLine("center", 0.5, curve, v, lap_time(v, curve.ds))
+
+
+@pytest.fixture(scope="module")
+def stadium() -> ReferenceLine:
+    """A 100 m straight and two r = 20 m half circles: profile speed 7.5 m/s everywhere."""
+    return _oval(100.0, 20.0, 100, 60)
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +85,44 @@ def test_empty_straight_keeps_the_line_at_profile_speed(stadium):
     half = list(DEFAULT_SPEED_SCALES).index(0.5)
     v = np.array([6.8, 6.1, 5.4, 4.7, 4.0, 3.75])
     assert plan["speed_term"][0, ZERO, half] == pytest.approx(np.mean(1 - v / 7.5), abs=1e-9)
+
+
+def test_profile_v_max_raises_the_line_speed_not_the_cost_scale(stadium):
+    """``profile_v_max=9``: the stadium's r = 20 m bends allow 14.3 m/s, so the profile is 9 m/s
+    everywhere; at 9 m/s the plan keeps 9 m/s, and the cost's speed term is the paper's
+    ``1 - v/7.5`` = -0.2 (speed and clearance trade as in the paper)."""
+    agent = LatticePlanner(reference=stadium, profile_v_max=9.0)
+    assert np.allclose(agent.reference.speed, 9.0) and np.allclose(stadium.speed, 7.5)
+    assert agent.reference.curve is stadium.curve
+    _, speed = agent.act(_obs(synthetic_scan(WALLS, np.array([X0, 0.0, 0.0]), 1440), 9.0))
+    assert speed == pytest.approx(9.0, abs=1e-6)
+    assert agent.last_plan["speed_term"][0, ZERO, FULL] == pytest.approx(1 - 9.0 / 7.5, abs=1e-9)
+    assert LatticePlanner(reference=stadium).reference is stadium  # the paper's profile: the line as given
+    for bad in (0.0, -1.0, float("nan"), 30.0):
+        with pytest.raises(AgentError, match="profile_v_max"):
+            LatticePlanner(reference=stadium, profile_v_max=bad)
+    for bad in (0.0, -2.0, float("inf")):
+        with pytest.raises(AgentError, match="profile_brake"):
+            LatticePlanner(reference=stadium, profile_brake=bad)
+
+
+def test_profile_brake_starts_braking_earlier():
+    """A 60 m straight into an r = 4 m hairpin: braking from the 9 m/s cap to the bend's speed
+    ``v`` at 4 m/s² instead of 7 starts ``(81 - v²)/8`` metres before the bend, not ``(81 - v²)/14``."""
+    line = _oval(60.0, 4.0, 300, 40)
+    curve = line.curve
+    x_at = curve.xy[:, 0]
+    on_straight = (curve.xy[:, 1] < 0.01) & (x_at > 30.0) & (x_at < 59.0)  # past the acceleration
+
+    def braking_starts(agent):  # metres before the bend where the speed first falls below the cap
+        speed = agent.reference.speed
+        return 60.0 - x_at[on_straight & (speed < 9.0 - 1e-6)].min()
+
+    paper_brake = braking_starts(LatticePlanner(reference=line, profile_v_max=9.0))
+    gentle = braking_starts(LatticePlanner(reference=line, profile_v_max=9.0, profile_brake=4.0))
+    v_bend = float(line.speed.min())  # 6.1 m/s: the sampled bend is a little tighter than r = 4 m
+    assert paper_brake == pytest.approx((81 - v_bend ** 2) / 14, abs=0.3)
+    assert gentle == pytest.approx((81 - v_bend ** 2) / 8, abs=0.3)
 
 
 def test_clearance_term_uses_the_nearest_return(stadium):

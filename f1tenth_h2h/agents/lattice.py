@@ -465,6 +465,16 @@ def _plan_batch(table, ds, length, offsets, scales, p, pose, v0, s0, d0, last, p
 
 
 # --- the agent ---------------------------------------------------------------------------
+def _reprofiled(reference: Any, v_max: float, brake: float) -> Any:
+    """``reference`` with its speed profile recomputed under the cap ``v_max`` and braking limit ``brake``."""
+    from f1tenth_h2h.track.reference import ReferenceLine, lap_time, speed_profile
+
+    curve = reference.curve
+    speed = speed_profile(curve.curvature, curve.ds, v_max=v_max, a_brake=brake)
+    return ReferenceLine(getattr(reference, "name", "line"), float(getattr(reference, "fraction", 0.5)), curve,
+                         speed, lap_time(speed, curve.ds))
+
+
 def _reference_table(reference: Any, track: "Track | None", corridor: float) -> np.ndarray:
     """``(K, 8)`` per-sample ``x, y, nx, ny, κ, v_profile, room_left, room_right`` of the line."""
     curve = reference.curve
@@ -521,6 +531,13 @@ class LatticePlanner:
             lateral error, so a teacher that keeps more room from the car leaves that error
             room; one clearance for both would also hold it off the walls of a 2.2 m track,
             where it stops passing. Needs ``track`` (None = ``clearance`` for every return).
+        profile_v_max, profile_brake: m/s and m/s². The cap and the braking limit of the
+            reference line's speed profile, which the planner's speeds scale (7.5 and 7 = the
+            paper's: the line's own profile). A higher cap makes a faster teacher on the
+            straights while corners keep their friction limit; from above 7.5 m/s, braking at
+            7 m/s² into a bend unsettles the car (the laps spin out), so a faster profile
+            needs a gentler one. The cost's ``v_max`` stays the paper's, so speed and
+            clearance trade as in the paper.
         wall_tolerance: m. A return within this distance of the map's walls is a wall.
         replan_gap: m. A new plan continues the previous one unless the car is more than
             this far off it; then it starts from the car's measured offset. A teacher that
@@ -564,10 +581,18 @@ class LatticePlanner:
         car_clearance: float | None = None,
         wall_tolerance: float = 0.15,
         replan_gap: float = 0.8,
+        profile_v_max: float = PAPER_V_MAX,
+        profile_brake: float | None = None,
     ) -> None:
         from f1tenth_h2h.track.reference import A_ACCEL, A_BRAKE
 
         reference = resolve_reference(track, line, reference, "LatticePlanner")
+        if not (math.isfinite(profile_v_max) and 0 < profile_v_max <= SPEED_MAX):
+            raise AgentError(f"LatticePlanner profile_v_max must lie in (0, {SPEED_MAX}] m/s, got {profile_v_max!r}")
+        if profile_brake is not None and not (math.isfinite(profile_brake) and profile_brake > 0):
+            raise AgentError(f"LatticePlanner profile_brake must be a positive number or None, got {profile_brake!r}")
+        if profile_v_max != PAPER_V_MAX or profile_brake is not None:
+            reference = _reprofiled(reference, profile_v_max, A_BRAKE if profile_brake is None else profile_brake)
         self.offsets = np.ascontiguousarray(offsets, dtype=np.float64).reshape(-1)
         self.speed_scales = np.ascontiguousarray(speed_scales, dtype=np.float64).reshape(-1)
         if self.offsets.size == 0 or not np.isfinite(self.offsets).all():
