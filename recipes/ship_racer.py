@@ -65,6 +65,8 @@ def main() -> None:
                        if (report / f"{name}.md").is_file())
     stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in record.get("stages", {}).items())
     ppo = info.get("ppo_config", {})
+    expert = record.get("preset", {}).get("expert_kwargs") or {}
+    teacher = ", ".join(f"`{k}` {v:g}" for k, v in expert.items()) or "the paper's settings"
     bc = record.get("preset", {}).get("bc") or {}
     mirrored = (f" (a share {bc['mirror']:g} of the windows beyond {bc.get('mirror_distance', 0):g} m of the other car "
                 "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""
@@ -86,7 +88,7 @@ opponent with no training. Loaded with `torch.load(weights_only=True)`.
   f1tenth_h2h {record.get('package')}, Python {record.get('python')}; stage times: {stages}
 * from: `{_shown(policy)}` (stage `{info.get('stage')}`, {info.get('iterations', info.get('epoch'))}
   {'iterations' if info.get('stage') == 'ppo' else 'epochs'})
-* training: demonstrations of our teacher (the lattice expert with `keep_pace`, `side_bias`) and
+* training: demonstrations of our teacher (the lattice expert with {teacher}) and
   noise-injected repeats on Austin's 720 scenarios, behaviour cloning{mirrored}, RecurrentPPO{ppo_clause}{lean}; see
   `docs/results.md` for the ablation.
 

@@ -131,9 +131,12 @@ class Preset:
             ppo_lstm=dataclasses.replace(self.ppo_lstm, device=device) if self.ppo_lstm else None)
 
 
-QUICK_TEACHER = {"keep_pace": 0.7, "side_bias": 0.05}
-"""`LatticePlanner` options of our teacher (measured on the full Austin grid: 98.2 % safety,
-94.9 % overtakes against the paper expert's 92.5 / 91.8; see docs/results.md)."""
+QUICK_TEACHER = {"keep_pace": 0.7, "side_bias": 0.05, "profile_v_max": 8.5, "profile_brake": 4.0}
+"""`LatticePlanner` options of our teacher: ``keep_pace`` and ``side_bias`` (on the full Austin grid:
+98.2 % safety, 94.9 % overtakes against the paper expert's 92.5 / 91.8, before issue 12's fidelity
+changes) and a faster speed profile, capped at 8.5 m/s and braking at 4 m/s² instead of 7.5 and 7
+(fifteenth round: 95.0 / 92.8 on Austin against 96.1 / 92.8, every lap 3-4 s faster, 89.2 / 49.0 %
+against the unseen opponent against 90.4 / 36.8: the pace to pass it). See docs/results.md."""
 
 QUICK_PPO_STD = (0.015, 0.2)
 """Fixed exploration std (steer rad, speed m/s) of our PPO runs (measured on the full Austin grid
@@ -168,8 +171,9 @@ PRESETS: dict[str, Preset] = {
     ),
     "quick": Preset(
         name="quick", description="our End2Race at laptop scale: a 2-core CPU in about an hour",
-        # the teacher: the paper's lattice expert plus keep_pace (no cut-back while a car is alongside)
-        # and side_bias (a learnable pass side); one noise-injected (DART) repeat of every demonstration
+        # the teacher: the paper's lattice expert plus keep_pace (no cut-back while a car is alongside),
+        # side_bias (a learnable pass side) and a faster profile (8.5 m/s, braking at 4 m/s²); one
+        # noise-injected (DART) repeat of every demonstration
         expert_kwargs=QUICK_TEACHER, demo_noise=ActionNoise(), demo_noise_repeats=1,
         # BC on 80-step windows with a 40-step burn-in, 32 a batch (the samples of 8 whole episodes):
         # 1.9x the samples/s, so 20 epochs take the time 12 whole-episode epochs took; what is
