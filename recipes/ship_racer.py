@@ -66,7 +66,7 @@ def main() -> None:
     stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in record.get("stages", {}).items())
     ppo = info.get("ppo_config", {})
     expert = record.get("preset", {}).get("expert_kwargs") or {}
-    teacher = ", ".join(f"`{k}` {v:g}" for k, v in expert.items()) or "the paper's settings"
+    teacher = ", ".join(f"`{k}={v}`" for k, v in expert.items()) or "the paper's settings"
     bc = record.get("preset", {}).get("bc") or {}
     mirrored = (f" (a share {bc['mirror']:g} of the windows beyond {bc.get('mirror_distance', 0):g} m of the other car "
                 "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""

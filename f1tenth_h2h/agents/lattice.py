@@ -532,8 +532,8 @@ class LatticePlanner:
             room; one clearance for both would also hold it off the walls of a 2.2 m track,
             where it stops passing. Needs ``track`` (None = ``clearance`` for every return).
         profile_v_max, profile_brake: m/s and m/s². The cap and the braking limit of the
-            reference line's speed profile, which the planner's speeds scale (7.5 and 7 = the
-            paper's: the line's own profile). A higher cap makes a faster teacher on the
+            reference line's speed profile, which the planner's speeds scale (7.5 and None,
+            i.e. 7 m/s², are the paper's: the line's own profile). A higher cap makes a faster teacher on the
             straights while corners keep their friction limit; from above 7.5 m/s, braking at
             7 m/s² into a bend unsettles the car (the laps spin out), so a faster profile
             needs a gentler one. The cost's ``v_max`` stays the paper's, so speed and
