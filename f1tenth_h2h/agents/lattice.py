@@ -533,11 +533,11 @@ class LatticePlanner:
             where it stops passing. Needs ``track`` (None = ``clearance`` for every return).
         profile_v_max, profile_brake: m/s and m/s². The cap and the braking limit of the
             reference line's speed profile, which the planner's speeds scale (7.5 and None,
-            i.e. 7 m/s², are the paper's: the line's own profile). A higher cap makes a faster teacher on the
-            straights while corners keep their friction limit; from above 7.5 m/s, braking at
-            7 m/s² into a bend unsettles the car (the laps spin out), so a faster profile
-            needs a gentler one. The cost's ``v_max`` stays the paper's, so speed and
-            clearance trade as in the paper.
+            i.e. 7 m/s², are the paper's: the line's own profile). A higher cap makes a
+            faster teacher on the straights while corners keep their friction limit; from
+            above 7.5 m/s, braking at 7 m/s² into a bend unsettles the car (the laps spin
+            out), so a faster profile needs a gentler one. The cost's ``v_max`` stays the
+            paper's, so speed and clearance trade as in the paper.
         wall_tolerance: m. A return within this distance of the map's walls is a wall.
         replan_gap: m. A new plan continues the previous one unless the car is more than
             this far off it; then it starts from the car's measured offset. A teacher that
@@ -588,7 +588,8 @@ class LatticePlanner:
 
         reference = resolve_reference(track, line, reference, "LatticePlanner")
         if not (math.isfinite(profile_v_max) and 0 < profile_v_max <= SPEED_MAX):
-            raise AgentError(f"LatticePlanner profile_v_max must lie in (0, {SPEED_MAX}] m/s, got {profile_v_max!r}")
+            raise AgentError(f"LatticePlanner profile_v_max must lie in (0, {SPEED_MAX}] m/s, "
+                             f"got {profile_v_max!r}")
         if profile_brake is not None and not (math.isfinite(profile_brake) and profile_brake > 0):
             raise AgentError(f"LatticePlanner profile_brake must be a positive number or None, got {profile_brake!r}")
         if profile_v_max != PAPER_V_MAX or profile_brake is not None:
