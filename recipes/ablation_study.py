@@ -135,9 +135,13 @@ def _agent_spec(agent: str, kwargs_json: str):
 
 
 def evaluate_row(args: argparse.Namespace) -> None:
-    """A table row: the full Austin grid with its breakdown, laps, and optionally the novel tracks."""
+    """A table row: the full Austin grid with its breakdown, laps, and optionally the novel tracks.
+
+    Every scenario's record goes to ``<out stem>_records/`` beside the row (``Austin_records.csv``,
+    ``<track>_records.csv``, ``<track>_ftg_records.csv``), so a row's failures can be looked at later;
+    the unseen opponent's pool gets the same breakdown as Austin (``unseen_breakdown``)."""
     from f1tenth_h2h.atomic import write_json
-    from f1tenth_h2h.evaluation.breakdown import breakdown, breakdown_markdown
+    from f1tenth_h2h.evaluation.breakdown import breakdown, breakdown_markdown, read_records_csv
     from f1tenth_h2h.evaluation.head_to_head import evaluate
     from f1tenth_h2h.evaluation.tables import head_to_head_table, track_scenarios, unseen_opponent_table
     from f1tenth_h2h.evaluation.timed_trial import timed_trial
@@ -146,6 +150,8 @@ def evaluate_row(args: argparse.Namespace) -> None:
     grid, _ = track_scenarios("Austin", "grid", limit=args.limit)
     t0 = time.time()
     res = evaluate(spec, grid, workers=args.workers, progress=True)
+    records_dir = Path(args.out).with_name(Path(args.out).stem + "_records")
+    res.to_csv(records_dir / "Austin_records.csv")
     print(f"Austin grid ({len(grid)}): safety {res.summary['safety_pct']:.1f} %, "
           f"overtakes {res.summary['overtake_pct']:.1f} %, mean speed {res.summary['mean_speed']:.2f} m/s "
           f"({time.time() - t0:.0f} s)")
@@ -154,12 +160,15 @@ def evaluate_row(args: argparse.Namespace) -> None:
            "breakdown": breakdown(res.records)}
     if args.tracks:
         row["tracks"] = {r["track"]: r for r in head_to_head_table(spec, args.tracks, workers=args.workers,
-                                                                       limit=args.limit)}
+                                                                       limit=args.limit, out_dir=records_dir)}
         for r in row["tracks"].values():
             print(f"{r['track']} grid: safety {r['safety_pct']:.1f} %, overtakes {r['overtake_pct']:.1f} %")
     if args.unseen:
         row["unseen"] = {r["track"]: r for r in unseen_opponent_table(spec, args.unseen, workers=args.workers,
-                                                                          limit=args.limit)}
+                                                                          limit=args.limit, out_dir=records_dir)}
+        pool = [rec for track in args.unseen for rec in read_records_csv(records_dir / f"{track}_ftg_records.csv")]
+        row["unseen_breakdown"] = breakdown(pool)
+        print("Follow-the-Gap, the novel tracks together:\n" + breakdown_markdown(pool))
         for r in row["unseen"].values():
             print(f"Follow-the-Gap, {r['track']}: safety {r['safety_pct']:.1f} %, overtakes {r['overtake_pct']:.1f} %")
     laps: dict[str, dict] = {}

@@ -136,6 +136,13 @@ def test_ablation_eval_row_adds_novel_tracks_unseen_opponent_and_lap_starts(tmp_
     assert row["laps"]["Hockenheim"] == row["laps_by_start"]["Hockenheim"]["0"]
     assert row["laps_completed"] == sum(v["completed"] for v in row["laps_by_start"]["Hockenheim"].values())
     assert "laps completed:" in done.stdout
+    # every scenario's record beside the row, and the unseen pool broken down as Austin is
+    records = tmp_path / "row_records"
+    assert sorted(p.name for p in records.iterdir()) == [
+        "Austin_records.csv", "Hockenheim_ftg_records.csv", "Hockenheim_records.csv", "MoscowRaceway_ftg_records.csv"]
+    pool = row["unseen_breakdown"][-1]
+    assert pool["r_opp"] == "all" and pool["episodes"] == 4
+    assert pool["safety_pct"] == pytest.approx(row["unseen"]["all novel tracks"]["safety_pct"])
     wrong = subprocess.run(cmd[:6] + ["--tracks", "Monza"], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert wrong.returncode != 0 and "Monza" in wrong.stderr
 
