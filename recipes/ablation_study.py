@@ -15,25 +15,28 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
         --bc '{"epochs": 6, "lr": 3e-4, "lr_final": 1e-4}' --init runs/abl/bc_T/policy.ckpt
     #    BC options measured as rows: keep collided episodes but their last second, weight the
     #    steps near the other car (see BCConfig.collided_tail, near_weight)
-    python recipes/ablation_study.py bc runs/abl/bc_tail runs/abl/demos_T runs/abl/dagger_T \
+    python recipes/ablation_study.py bc runs/abl/bc_tail runs/abl/demos_T runs/abl/dagger_T \\
         --bc '{"epochs": 4, "lr": 3e-4, "lr_final": 1e-4, "collided_tail": 1.0}' --init runs/abl/bc_T/policy.ckpt
     # 4. PPO from a BC policy, with a preset's PPO settings (field overrides as JSON)
     python recipes/ablation_study.py ppo runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --preset quick
-    python recipes/ablation_study.py ppo runs/abl/ppo_std runs/abl/bc_T_dag1/policy.ckpt --preset quick \
+    python recipes/ablation_study.py ppo runs/abl/ppo_std runs/abl/bc_T_dag1/policy.ckpt --preset quick \\
         --ppo '{"action_std": [0.05, 0.5]}'
+    #    half the worlds on the mirror image of Austin ("Austin:mirror": every left-hander a right-hander)
+    python recipes/ablation_study.py ppo runs/abl/ppo_mirror runs/abl/bc_T_dag1/policy.ckpt --preset quick \\
+        --ppo '{"mirror": 0.5}'
     # 4b. pick a PPO run's policy on held-out scenarios: its start and its snapshots
     #     (--ppo '{"snapshot_every": 4}'), each on 256 random Austin starts that are not the grid's
     python recipes/ablation_study.py select runs/abl/ppo_ours runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/select.json
     # 4c. a PPO policy leaning back toward its start in weight space (what PPOConfig.start_weight saves)
-    python recipes/ablation_study.py interpolate runs/abl/ppo_half.ckpt runs/abl/ppo_ours/policy.ckpt \
+    python recipes/ablation_study.py interpolate runs/abl/ppo_half.ckpt runs/abl/ppo_ours/policy.ckpt \\
         runs/abl/bc_T_dag1/policy.ckpt --start-weight 0.5
     # 4d. the mean of several PPO seeds in weight space (a model soup)
     python recipes/ablation_study.py soup runs/abl/ppo_soup.ckpt runs/abl/ppo_s0/policy.ckpt runs/abl/ppo_s1/policy.ckpt
     # 5. the row: all 720 Austin scenarios (breakdown by cell and collision phase) + one lap per paper track
     python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json
     #    the docs' full rows: the novel tracks' grids, the unseen opponent, laps from four standing starts
-    python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json \
-        --tracks Hockenheim MoscowRaceway Nuerburgring --unseen Hockenheim MoscowRaceway Nuerburgring \
+    python recipes/ablation_study.py eval runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/rows/dagger.json \\
+        --tracks Hockenheim MoscowRaceway Nuerburgring --unseen Hockenheim MoscowRaceway Nuerburgring \\
         --starts 0 100 200 300
 
     # 6. how the passes fail: lateral room when level with the other car, who closes it in a sideswipe

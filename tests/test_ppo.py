@@ -367,7 +367,7 @@ def test_critic_gets_its_own_learning_rate(gru_ckpt, scenario_file):
     config = _config(scenario_file, lr=2e-5, critic_lr_scale=30.0)
     track = load_track(TRACK)
     net, _ = ppo._load_bc(gru_ckpt, None)
-    env = ppo._make_env(config, track, N_ENVS, ppo._scenarios(config, track))
+    env = ppo._make_env(config, [(track, ppo._scenarios(config, track))], N_ENVS)
     model = ppo._make_model(net, env, config, "cpu", N_ENVS * N_STEPS)
     policy = model.policy
     actor, critic = split_parameters(policy)
@@ -693,3 +693,42 @@ def test_focus_visits_the_scenarios_the_start_fails_more_often(gru_ckpt, mixed_s
     for bad in (0, 1.5, True, "2"):
         with pytest.raises(TrainingError, match="focus"):
             PPOConfig(focus=bad)
+
+
+def test_mirror_puts_a_share_of_the_worlds_on_the_mirror_image_and_resumes(gru_ckpt, mixed_scenario_file, tmp_path):
+    """``mirror``: half the worlds drive the mirrored track on the mirrored scenarios, each part
+    with its own focus record, and a resumed run is the uninterrupted one bit for bit."""
+    import json
+
+    from f1tenth_h2h.training import ppo
+
+    def cfg(iterations):
+        return _config(mixed_scenario_file, mirror=0.5, focus=3, iterations=iterations, lr=1e-3)
+
+    ref = finetune_ppo(gru_ckpt, tmp_path / "ref", cfg(2), progress=False)
+    assert all(r["episodes"] == N_ENVS for r in read_curve_rows(ref.curve_path))
+    record = json.loads((tmp_path / "ref" / "focus_mirror.json").read_text())
+    assert record["scenarios"] == 4 and (tmp_path / "ref" / "focus.json").is_file()
+
+    finetune_ppo(gru_ckpt, tmp_path / "a", cfg(1), progress=False)
+    assert finetune_ppo(gru_ckpt, tmp_path / "a", cfg(2), progress=False).iterations_this_run == 1
+    assert _untimed(read_curve_rows(tmp_path / "a" / "curve.csv")) == _untimed(read_curve_rows(ref.curve_path))
+    got = load_policy(tmp_path / "a" / "policy.ckpt")[0].state_dict()
+    want = load_policy(ref.policy_path)[0].state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)
+
+    from f1tenth_h2h.scenarios import load_scenario_set
+    from f1tenth_h2h.track.lookup import load_track
+
+    scenarios = list(load_scenario_set(mixed_scenario_file))
+    parts = [(load_track(TRACK), scenarios), (load_track(TRACK + ":mirror"), ppo._mirrored(scenarios, TRACK))]
+    env = ppo._make_env(cfg(1), parts, N_ENVS)
+    assert [t.name for t in env.get_attr("track")] == [TRACK] * 2 + [TRACK + ":mirror"] * 2
+    assert {sc.track for sc in parts[1][1]} == {TRACK + ":mirror"}
+    assert ppo._mirrored([dataclasses.replace(scenarios[0], scenario_id=f"{TRACK}/grid/7")],
+                         TRACK)[0].scenario_id == f"{TRACK}:mirror/grid/7"
+
+    with pytest.raises(TrainingError, match="mirror"):
+        _config(mixed_scenario_file, mirror=1.5)
+    with pytest.raises(TrainingError, match="without a world"):
+        finetune_ppo(gru_ckpt, tmp_path / "one", _config(mixed_scenario_file, mirror=0.5, n_envs=1), progress=False)

@@ -39,6 +39,7 @@ from typing import Mapping, Sequence
 from f1tenth_h2h.errors import DownloadError, TrackError, TrackNotFoundError
 from f1tenth_h2h.fingerprints import sha256_file
 from f1tenth_h2h.track.files import load_track_dir
+from f1tenth_h2h.track.mirror import MIRROR_SUFFIX, is_mirror_name, mirror_track
 from f1tenth_h2h.track.occupancy import WALL_RULES
 from f1tenth_h2h.track.procedural import PREFIX, generate_procedural_track
 from f1tenth_h2h.track.track import Track
@@ -199,10 +200,21 @@ def _procedural_cached(seed: int) -> Track:
     return generate_procedural_track(seed)
 
 
+_MIRRORS: dict[int, tuple[Track, Track]] = {}
+"""id(track) -> (track, its mirror image): the loaders above cache the track itself."""
+
+
+def _mirror_cached(base: Track) -> Track:
+    if id(base) not in _MIRRORS or _MIRRORS[id(base)][0] is not base:
+        _MIRRORS[id(base)] = (base, mirror_track(base))
+    return _MIRRORS[id(base)][1]
+
+
 def clear_track_cache() -> None:
     """Forget the tracks loaded in this process (after editing files on disk)."""
     _load_dir_cached.cache_clear()
     _procedural_cached.cache_clear()
+    _MIRRORS.clear()
 
 
 def _parse_seed(name: str) -> int:
@@ -219,12 +231,14 @@ def load_track(
     name_or_path: str | os.PathLike, *, directory: str | os.PathLike | None = None, download: bool = True,
     wall_rule: str = "gym",
 ) -> Track:
-    """A :class:`Track` by name (``"Austin"``, ``"procedural:7"``) or by track-folder path.
+    """A :class:`Track` by name (``"Austin"``, ``"procedural:7"``, ``"Austin:mirror"``) or by track-folder path.
 
     The same name gives the same (cached) object within a process.
 
     Args:
-        name_or_path: a track name, ``"procedural:<seed>"``, or the path of a track folder.
+        name_or_path: a track name, ``"procedural:<seed>"``, or the path of a track folder;
+            a name ending in ``":mirror"`` is the left-right mirror image of the track it names
+            (`f1tenth_h2h.track.mirror`).
         directory: a track folder or a folder of track folders, searched first.
         download: whether a known track that is nowhere on disk may be downloaded.
         wall_rule: how the map image becomes walls: ``"gym"`` (grey <= 128, the F1TENTH
@@ -239,6 +253,9 @@ def load_track(
     """
     if wall_rule not in WALL_RULES:
         raise TrackError(f"wall_rule must be one of {WALL_RULES}, got {wall_rule!r}")
+    if is_mirror_name(name_or_path):
+        base = str(name_or_path)[: -len(MIRROR_SUFFIX)]
+        return _mirror_cached(load_track(base, directory=directory, download=download, wall_rule=wall_rule))
     if isinstance(name_or_path, str) and name_or_path.startswith(PREFIX):
         return _procedural_cached(_parse_seed(name_or_path))
     name = os.fspath(name_or_path)

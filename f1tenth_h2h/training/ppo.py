@@ -22,7 +22,8 @@ Output folder (``out_dir``):
 * ``policy.ckpt``  the fine-tuned actor as an End2Race checkpoint (`save_policy`), at the end
 * ``snapshots/iter_NNNN.ckpt`` every ``snapshot_every`` iterations; ``tb/`` TensorBoard
 * ``focus.json``   with ``focus`` > 1: the scenarios the BC start failed, visited more often
-                   (a resume reads them back instead of evaluating the start again)
+                   (a resume reads them back instead of evaluating the start again);
+                   ``focus_mirror.json`` the same on the mirror image (`PPOConfig.mirror`)
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ import io
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from f1tenth_h2h.atomic import atomic_write
 from f1tenth_h2h.envs.rewards import RewardConfig
 from f1tenth_h2h.errors import PolicyError, TrainingError
 from f1tenth_h2h.fingerprints import sha256_file
+from f1tenth_h2h.track.mirror import mirror_name
 from f1tenth_h2h.training import runs
 from f1tenth_h2h.training.runs import (
     RunFolder,
@@ -79,6 +81,11 @@ class PPOConfig:
     Args:
         track: training track.
         scenarios: scenario-set name or JSON path; its scenarios on ``track`` are used.
+        mirror: the share of the worlds that drive the left-right mirror image of ``track``
+            (``"<track>:mirror"``, `f1tenth_h2h.track.mirror`) on the same scenarios mirrored,
+            with their own focus (``focus_mirror.json``). Austin turns mostly left, and the
+            novel tracks' sharpest bends are right-hand hairpins where a policy trained on
+            Austin alone hits the wall behind a braking car. 0 = the track only (the paper's).
         n_envs: parallel worlds; ``None`` = one per scenario (paper: 720).
         n_steps: steps per world per iteration (320 = one 8 s scenario at 40 Hz).
         iterations: PPO iterations (rollout + update); the paper's "500 epochs".
@@ -150,6 +157,7 @@ class PPOConfig:
 
     track: str = "Austin"
     scenarios: str = "austin_grid_v1"
+    mirror: float = 0.0
     n_envs: int | None = None
     n_steps: int = 320
     iterations: int = 500
@@ -226,7 +234,7 @@ class PPOConfig:
         if isinstance(self.noise_tau, bool) or not (isinstance(self.noise_tau, (int, float))
                                                     and math.isfinite(self.noise_tau) and self.noise_tau >= 0):
             raise TrainingError(f"PPOConfig.noise_tau must be a number of seconds >= 0, got {self.noise_tau!r}")
-        for name in ("start_weight", "anchor_weight"):
+        for name in ("start_weight", "anchor_weight", "mirror"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
                                                and 0.0 <= value <= 1.0):
@@ -507,12 +515,15 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     device = resolve_device(config.device, "PPOConfig")
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
-    n_envs = config.n_envs or len(scenarios)
+    n_envs = config.n_envs or len(scenarios) * (2 if config.mirror else 1)
     folder = _open_folder(Path(out_dir), _run_doc(config, bc_path, net.config.to_dict(), n_envs))
-    scenarios = _visiting_order(config, scenarios, bc_path, folder.file("focus.json"))
+    parts = [(track, scenarios, "focus.json")]
+    if config.mirror:
+        parts.append((load_track(mirror_name(track.name)), _mirrored(scenarios, track.name), "focus_mirror.json"))
+    parts = [(t, _visiting_order(config, sc, bc_path, folder.file(record))) for t, sc, record in parts]
     model_path = folder.file(RESUME_FILE)
     resume = _read_resume(model_path, device) if model_path.exists() else None
-    env = _make_env(config, track, n_envs, scenarios)
+    env = _make_env(config, parts, n_envs)
     if resume is None:
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
@@ -530,13 +541,41 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
                      timesteps=int(model.num_timesteps), last=rows[-1] if rows else {})
 
 
-def _make_env(config: PPOConfig, track, n_envs: int, scenarios: list):
-    """The training VecEnv; with ``align_episodes``, ``n_steps`` must cover the longest scenario."""
+def _mirrored(scenarios: list, track_name: str) -> list:
+    """The scenarios on the mirror image of their track: the same starts, lines and speeds."""
+    mirror = mirror_name(track_name)
+    return [replace(sc, track=mirror, scenario_id=(
+        mirror + sc.scenario_id[len(track_name):] if sc.scenario_id.startswith(track_name) else sc.scenario_id))
+        for sc in scenarios]
+
+
+def _world_split(config: PPOConfig, n_envs: int) -> list[int]:
+    """Worlds on the track and (with ``mirror``) on its mirror image."""
+    if not config.mirror:
+        return [n_envs]
+    n_mirror = int(round(n_envs * config.mirror))
+    if not 0 < n_mirror < n_envs:
+        raise TrainingError(f"PPOConfig.mirror={config.mirror!r} of {n_envs} worlds leaves the track or its "
+                            "mirror image without a world; use a share that gives each at least one")
+    return [n_envs - n_mirror, n_mirror]
+
+
+def _control_dt(env) -> float:
+    return float(env.get_attr("worlds", [0])[0].config.control_dt)
+
+
+def _make_env(config: PPOConfig, parts: list[tuple[Any, list]], n_envs: int):
+    """The training VecEnv: one `H2HVecEnv` per ``(track, scenarios)`` part (side by side in a
+    `ConcatVecEnv` when there are several); with ``align_episodes``, ``n_steps`` must cover the
+    longest scenario."""
+    from f1tenth_h2h.envs.concat_vec_env import ConcatVecEnv
     from f1tenth_h2h.envs.vec_env import H2HVecEnv
 
-    env = H2HVecEnv(track, n_envs, scenarios, reward=config.reward(), seed=config.seed)
-    dt = env.worlds.config.control_dt
-    longest = max(int(round(sc.duration / dt)) for sc in scenarios)
+    envs = [H2HVecEnv(track, n, scenarios, reward=config.reward(), seed=config.seed + j)
+            for j, ((track, scenarios), n) in enumerate(zip(parts, _world_split(config, n_envs)))]
+    env = envs[0] if len(envs) == 1 else ConcatVecEnv(envs)
+    dt = _control_dt(env)
+    longest = max(int(round(sc.duration / dt)) for _, scenarios in parts for sc in scenarios)
     if config.align_episodes and config.n_steps < longest:
         raise TrainingError(f"align_episodes needs n_steps >= the longest scenario ({longest} steps at "
                             f"{1 / dt:g} Hz); got n_steps={config.n_steps}. Raise n_steps or set align_episodes=False")
@@ -551,7 +590,7 @@ def _make_model(net, env, config: PPOConfig, device: str, steps_per_iter: int):
 
     model = recurrent_ppo_from_network(
         net, env, critic=config.critic, action_std=config.action_std,
-        noise_correlation=math.exp(-env.worlds.config.control_dt / config.noise_tau) if config.noise_tau else 0.0,
+        noise_correlation=math.exp(-_control_dt(env) / config.noise_tau) if config.noise_tau else 0.0,
         learning_rate=config.lr, n_steps=config.n_steps, batch_size=config.batch_size or steps_per_iter,
         n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
         clip_range=config.clip_range, ent_coef=config.ent_coef, vf_coef=config.vf_coef,
