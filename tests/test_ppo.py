@@ -367,7 +367,7 @@ def test_critic_gets_its_own_learning_rate(gru_ckpt, scenario_file):
     config = _config(scenario_file, lr=2e-5, critic_lr_scale=30.0)
     track = load_track(TRACK)
     net, _ = ppo._load_bc(gru_ckpt, None)
-    env = ppo._make_env(config, [(track, ppo._scenarios(config, track))], N_ENVS)
+    env = ppo._make_env(config, [(track, ppo._scenarios(config, track))], [N_ENVS])
     model = ppo._make_model(net, env, config, "cpu", N_ENVS * N_STEPS)
     policy = model.policy
     actor, critic = split_parameters(policy)
@@ -722,7 +722,7 @@ def test_mirror_puts_a_share_of_the_worlds_on_the_mirror_image_and_resumes(gru_c
 
     scenarios = list(load_scenario_set(mixed_scenario_file))
     parts = [(load_track(TRACK), scenarios), (load_track(TRACK + ":mirror"), ppo._mirrored(scenarios, TRACK))]
-    env = ppo._make_env(cfg(1), parts, N_ENVS)
+    env = ppo._make_env(cfg(1), parts, ppo._world_split(cfg(1), N_ENVS))
     assert [t.name for t in env.get_attr("track")] == [TRACK] * 2 + [TRACK + ":mirror"] * 2
     assert {sc.track for sc in parts[1][1]} == {TRACK + ":mirror"}
     assert ppo._mirrored([dataclasses.replace(scenarios[0], scenario_id=f"{TRACK}/grid/7")],
@@ -732,3 +732,4 @@ def test_mirror_puts_a_share_of_the_worlds_on_the_mirror_image_and_resumes(gru_c
         _config(mixed_scenario_file, mirror=1.5)
     with pytest.raises(TrainingError, match="without a world"):
         finetune_ppo(gru_ckpt, tmp_path / "one", _config(mixed_scenario_file, mirror=0.5, n_envs=1), progress=False)
+    assert not (tmp_path / "one").exists()  # refused before any work or any file

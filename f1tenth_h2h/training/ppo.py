@@ -516,6 +516,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     track = load_track(config.track)
     scenarios = _scenarios(config, track)
     n_envs = config.n_envs or len(scenarios) * (2 if config.mirror else 1)
+    sizes = _world_split(config, n_envs)  # before any work: a share that leaves a part empty is refused
     folder = _open_folder(Path(out_dir), _run_doc(config, bc_path, net.config.to_dict(), n_envs))
     parts = [(track, scenarios, "focus.json")]
     if config.mirror:
@@ -523,7 +524,7 @@ def finetune_ppo(bc_checkpoint: str | os.PathLike, out_dir: str | os.PathLike,
     parts = [(t, _visiting_order(config, sc, bc_path, folder.file(record))) for t, sc, record in parts]
     model_path = folder.file(RESUME_FILE)
     resume = _read_resume(model_path, device) if model_path.exists() else None
-    env = _make_env(config, parts, n_envs)
+    env = _make_env(config, parts, sizes)
     if resume is None:
         folder.write_identity()
     model = _make_model(net, env, config, device, n_envs * config.n_steps)
@@ -545,8 +546,8 @@ def _mirrored(scenarios: list, track_name: str) -> list:
     """The scenarios on the mirror image of their track: the same starts, lines and speeds."""
     mirror = mirror_name(track_name)
     return [replace(sc, track=mirror, scenario_id=(
-        mirror + sc.scenario_id[len(track_name):] if sc.scenario_id.startswith(track_name) else sc.scenario_id))
-        for sc in scenarios]
+        mirror + sc.scenario_id[len(track_name):] if (sc.scenario_id or "").startswith(track_name)
+        else sc.scenario_id)) for sc in scenarios]
 
 
 def _world_split(config: PPOConfig, n_envs: int) -> list[int]:
@@ -564,15 +565,15 @@ def _control_dt(env) -> float:
     return float(env.get_attr("worlds", [0])[0].config.control_dt)
 
 
-def _make_env(config: PPOConfig, parts: list[tuple[Any, list]], n_envs: int):
-    """The training VecEnv: one `H2HVecEnv` per ``(track, scenarios)`` part (side by side in a
-    `ConcatVecEnv` when there are several); with ``align_episodes``, ``n_steps`` must cover the
-    longest scenario."""
+def _make_env(config: PPOConfig, parts: list[tuple[Any, list]], sizes: list[int]):
+    """The training VecEnv: one `H2HVecEnv` of ``sizes[j]`` worlds per ``(track, scenarios)`` part
+    (side by side in a `ConcatVecEnv` when there are several); with ``align_episodes``, ``n_steps``
+    must cover the longest scenario."""
     from f1tenth_h2h.envs.concat_vec_env import ConcatVecEnv
     from f1tenth_h2h.envs.vec_env import H2HVecEnv
 
     envs = [H2HVecEnv(track, n, scenarios, reward=config.reward(), seed=config.seed + j)
-            for j, ((track, scenarios), n) in enumerate(zip(parts, _world_split(config, n_envs)))]
+            for j, ((track, scenarios), n) in enumerate(zip(parts, sizes))]
     env = envs[0] if len(envs) == 1 else ConcatVecEnv(envs)
     dt = _control_dt(env)
     longest = max(int(round(sc.duration / dt)) for _, scenarios in parts for sc in scenarios)
