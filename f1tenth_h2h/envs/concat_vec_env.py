@@ -32,9 +32,8 @@ class ConcatVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self):
-        for p, a, seeds, options in zip(self.parts, self.bounds, self._split(self._seeds),
-                                        self._split(self._options)):
-            if seeds[0] is not None:  # VecEnv.seed(s) gave world i the seed s + i: part j starts at s + a
+        for p, seeds, options in zip(self.parts, self._split(self._seeds), self._split(self._options)):
+            if seeds[0] is not None:  # VecEnv.seed(s) gave world i the seed s + i: a part starts at its first world's
                 p.seed(int(seeds[0]))
             p.set_options(list(options))
         obs = _concat([p.reset() for p in self.parts])

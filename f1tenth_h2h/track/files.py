@@ -17,6 +17,7 @@ import numpy as np
 from f1tenth_h2h.errors import TrackFormatError, TrackNotFoundError
 
 if TYPE_CHECKING:
+    from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.track import Track
 
 MIN_CENTERLINE_POINTS = 4
@@ -220,6 +221,15 @@ def find_track_file(directory: Path, name: str, suffix: str) -> Path | None:
     return matches[0] if len(matches) == 1 else None
 
 
+def widths_on_curve(curve: "ClosedCurve", xy: np.ndarray, w_left: np.ndarray,
+                    w_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Widths given at the points ``xy`` the curve was fitted through, carried onto ``curve.s``
+    by arc length (the curve drops repeated points; then the points are projected)."""
+    s_in = curve.input_s if len(curve.input_s) == len(xy) else curve.project(xy)[0]
+    return (np.interp(curve.s, s_in, w_left, period=curve.length),
+            np.interp(curve.s, s_in, w_right, period=curve.length))
+
+
 def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: str = "gym") -> "Track":
     """Build a :class:`Track` from one track folder (the raceline file is optional).
 
@@ -233,6 +243,7 @@ def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: st
     from f1tenth_h2h.track import checks
     from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.occupancy import OccupancyMap
+    from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.track import Track
 
     directory = Path(directory)
@@ -260,10 +271,7 @@ def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: st
     except ValueError as err:  # degenerate points; say which file
         raise TrackFormatError(f"{csv_path}: centerline cannot be fitted ({err})") from err
     checks.check_centerline(curve, occupancy, csv_path)
-    # arc length of each CSV point (the curve drops repeated points, then we project)
-    s_in = curve.input_s if len(curve.input_s) == len(xy) else curve.project(xy)[0]
-    wl = np.interp(curve.s, s_in, w_left, period=curve.length)
-    wr = np.interp(curve.s, s_in, w_right, period=curve.length)
+    wl, wr = widths_on_curve(curve, xy, w_left, w_right)
     raceline = read_raceline_csv(raceline_path) if raceline_path is not None else None
     return Track(
         name=name,

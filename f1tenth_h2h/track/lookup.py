@@ -200,21 +200,17 @@ def _procedural_cached(seed: int) -> Track:
     return generate_procedural_track(seed)
 
 
-_MIRRORS: dict[int, tuple[Track, Track]] = {}
-"""id(track) -> (track, its mirror image): the loaders above cache the track itself."""
-
-
 def _mirror_cached(base: Track) -> Track:
-    if id(base) not in _MIRRORS or _MIRRORS[id(base)][0] is not base:
-        _MIRRORS[id(base)] = (base, mirror_track(base))
-    return _MIRRORS[id(base)][1]
+    """The mirror image, kept in the (cached) base track's own cache: it goes when the base goes."""
+    if "mirror" not in base._cache:
+        base._cache["mirror"] = mirror_track(base)
+    return base._cache["mirror"]
 
 
 def clear_track_cache() -> None:
     """Forget the tracks loaded in this process (after editing files on disk)."""
     _load_dir_cached.cache_clear()
     _procedural_cached.cache_clear()
-    _MIRRORS.clear()
 
 
 def _parse_seed(name: str) -> int:

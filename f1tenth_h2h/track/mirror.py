@@ -36,15 +36,14 @@ def mirror_track(track: Track) -> Track:
     to well under a millimetre), the occupancy grid is flipped exactly, and a raceline's
     ``y``, heading and curvature change sign.
     """
+    from f1tenth_h2h.track.files import widths_on_curve
     from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.occupancy import OccupancyMap
 
-    old = track.centerline
-    curve = ClosedCurve(old.xy * np.array([1.0, -1.0]), spacing=old.ds)
-    s_in = curve.input_s if len(curve.input_s) == len(old.s) else curve.project(old.xy * np.array([1.0, -1.0]))[0]
+    xy = track.centerline.xy * np.array([1.0, -1.0])
+    curve = ClosedCurve(xy, spacing=track.centerline.ds)
     # the left side of the mirror is the right side of the original
-    width_left = np.interp(curve.s, s_in, track.width_right, period=curve.length)
-    width_right = np.interp(curve.s, s_in, track.width_left, period=curve.length)
+    width_left, width_right = widths_on_curve(curve, xy, track.width_right, track.width_left)
     occ = track.occupancy
     rows = occ.occupied.shape[0]
     ox, oy = occ.origin
