@@ -93,3 +93,17 @@ def test_parts_must_agree_on_their_spaces():
     env.reset()
     with pytest.raises(EnvError, match="one row per env"):
         env.step_async(np.zeros((3, 2), np.float32))
+
+
+def test_a_part_that_cannot_restart_is_named():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from f1tenth_h2h.envs.single import H2HEnv
+
+    h2h = H2HVecEnv(TRACK, 1, _scenarios(TRACK), seed=0)
+    dummy = DummyVecEnv([lambda: H2HEnv(TRACK, scenarios=_scenarios(TRACK))])
+    if dummy.observation_space != h2h.observation_space or dummy.action_space != h2h.action_space:
+        pytest.skip("the single-agent env's spaces differ from the VecEnv's")
+    env = ConcatVecEnv([h2h, dummy])
+    with pytest.raises(EnvError, match=r"parts \[1\] \(DummyVecEnv\) have no restart_state"):
+        env.restart_state()

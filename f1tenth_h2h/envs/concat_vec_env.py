@@ -59,6 +59,11 @@ class ConcatVecEnv(VecEnv):
 
     def restart_state(self) -> dict[str, Any]:
         """Each part's `restart_state` (parts without one cannot be restarted)."""
+        missing = [i for i, p in enumerate(self.parts) if not callable(getattr(p, "restart_state", None))]
+        if missing:
+            raise EnvError(f"ConcatVecEnv.restart_state: parts {missing} "
+                           f"({', '.join(type(self.parts[i]).__name__ for i in missing)}) have no restart_state; "
+                           "only VecEnvs that can be restarted (H2HVecEnv) can")
         return {"parts": [p.restart_state() for p in self.parts]}
 
     def restart(self, state: dict[str, Any]):
