@@ -56,6 +56,9 @@ def test_presets_are_complete_and_paper_scale_is_the_papers():
     # ours leans PPO half way back to its BC start (WiSE-FT); the paper method saves PPO's own weights
     assert get_preset("quick").ppo.start_weight == 0.5
     assert get_preset("quick_paper").ppo.start_weight == 0.0 == get_preset("paper").ppo.start_weight
+    # ours trains an eighth of its worlds on the mirrored track; the paper's drive Austin only
+    assert get_preset("quick").ppo.mirror == 0.125 and get_preset("quick").ppo_lstm.mirror == 0.0
+    assert get_preset("quick_paper").ppo.mirror == 0.0 == get_preset("paper").ppo.mirror
     # the paper's exploration std in the paper method, our smaller one in ours
     assert get_preset("quick_paper").ppo.action_std == (0.05, 0.5) == get_preset("paper").ppo.action_std
     assert get_preset("quick").ppo.action_std == get_preset("quick").ppo_lstm.action_std == (0.015, 0.2)

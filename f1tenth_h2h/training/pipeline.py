@@ -194,10 +194,12 @@ PRESETS: dict[str, Preset] = {
         # average of the iterates (decay 0.7: a third of the seed spread, sixth round); the saved
         # policy half way back to the BC start in weight space (WiSE-FT; eighth and thirteenth
         # rounds); the start's failures visited 3x a pass (tenth); exploration noise correlated
-        # over 0.25 s (twelfth); 24 iterations (91.1 / 86.0 on Austin against 88.6 / 84.3 for 16;
-        # thirteenth). The paper's reward: a bonus for taking the lead (`reward_lead`) drives
-        # faster but is no safer on Austin over three seeds (fourteenth round)
-        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=24, n_epochs=4, batch_size=2560, lr=3e-5,
+        # over 0.25 s (twelfth); an eighth of the worlds on the mirror image of Austin, so PPO
+        # also drives the right-hand hairpins Austin lacks, for 40 iterations (the unseen
+        # opponent's wall hits at Hockenheim's hairpin 27 -> 3, unseen safety 85.7 -> 91.2 %;
+        # sixteenth and seventeenth rounds). The paper's reward: a bonus for taking the lead
+        # (`reward_lead`) drives faster but is no safer on Austin over three seeds (fourteenth round)
+        ppo=PPOConfig(n_envs=64, n_steps=320, iterations=40, mirror=0.125, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
                       max_value_warmup=6, critic_lr_scale=30.0, shuffle_scenarios=True, sequence_steps=80,
                       snapshot_every=0, average_decay=0.7, start_weight=0.5, focus=3, noise_tau=0.25),
