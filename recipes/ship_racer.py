@@ -72,6 +72,9 @@ def main() -> None:
                 "trained as their mirror image, `mirror`)") if bc.get("mirror") else ""
     ppo_options = ([f"visiting the scenarios its start failed {ppo['focus']} times a pass (`focus`)"]
                    if ppo.get("focus", 1) > 1 else [])
+    if ppo.get("mirror"):
+        ppo_options.append(f"a share {ppo['mirror']:g} of its worlds on the mirror image of the track "
+                           f"(`mirror`, `load_track(\"{ppo.get('track') or 'Austin'}:mirror\")`)")
     if ppo.get("noise_tau"):
         ppo_options.append(f"exploring with noise correlated over {ppo['noise_tau']:g} s (`noise_tau`)")
     ppo_clause = f" {', '.join(ppo_options)}" if ppo_options else ""
