@@ -195,9 +195,10 @@ PRESETS: dict[str, Preset] = {
         # policy half way back to the BC start in weight space (WiSE-FT; eighth and thirteenth
         # rounds); the start's failures visited 3x a pass (tenth); exploration noise correlated
         # over 0.25 s (twelfth); an eighth of the worlds on the mirror image of Austin, so PPO
-        # also drives the right-hand hairpins Austin lacks, for 40 iterations (the unseen
-        # opponent's wall hits at Hockenheim's hairpin 27 -> 3, unseen safety 85.7 -> 91.2 %;
-        # sixteenth and seventeenth rounds). The paper's reward: a bonus for taking the lead
+        # also drives the right-hand hairpins Austin lacks, for 40 iterations (over three PPO
+        # seeds: mean safety 88.4 -> 90.8 % on Austin and 89.6 -> 91.7 % against the unseen
+        # opponent, Hockenheim's hairpin 10 / 3 / 46 wall hits -> 3 / 5 / 0; Austin overtakes
+        # 80.2 -> 78.1 %; seventeenth round). The paper's reward: a bonus for taking the lead
         # (`reward_lead`) drives faster but is no safer on Austin over three seeds (fourteenth round)
         ppo=PPOConfig(n_envs=64, n_steps=320, iterations=40, mirror=0.125, n_epochs=4, batch_size=2560, lr=3e-5,
                       action_std=QUICK_PPO_STD, learn_std=False, value_warmup=2, warmup_until_ev=0.3,
