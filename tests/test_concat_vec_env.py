@@ -102,8 +102,6 @@ def test_a_part_that_cannot_restart_is_named():
 
     h2h = H2HVecEnv(TRACK, 1, _scenarios(TRACK), seed=0)
     dummy = DummyVecEnv([lambda: H2HEnv(TRACK, scenarios=_scenarios(TRACK))])
-    if dummy.observation_space != h2h.observation_space or dummy.action_space != h2h.action_space:
-        pytest.skip("the single-agent env's spaces differ from the VecEnv's")
-    env = ConcatVecEnv([h2h, dummy])
+    env = ConcatVecEnv([h2h, dummy])  # the single-agent env has the VecEnv's spaces
     with pytest.raises(EnvError, match=r"parts \[1\] \(DummyVecEnv\) have no restart_state"):
         env.restart_state()
