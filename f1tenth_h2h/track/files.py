@@ -243,7 +243,6 @@ def load_track_dir(directory: str | Path, name: str | None = None, wall_rule: st
     from f1tenth_h2h.track import checks
     from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.occupancy import OccupancyMap
-    from f1tenth_h2h.track.geometry import ClosedCurve
     from f1tenth_h2h.track.track import Track
 
     directory = Path(directory)
