@@ -39,6 +39,9 @@ Every row of the table in docs/results.md is one chain of these commands (Austin
         --tracks Hockenheim MoscowRaceway Nuerburgring --unseen Hockenheim MoscowRaceway Nuerburgring \\
         --starts 0 100 200 300
 
+    #    a report's per-cell guard: where PPO is below its BC start (safety, then overtakes)
+    python recipes/ablation_study.py cells runs/end2race_quick/report/records --agent PPO --baseline BC
+
     # 6. how the passes fail: lateral room when level with the other car, who closes it in a sideswipe
     python recipes/ablation_study.py passes runs/abl/bc_T_dag1/policy.ckpt --out runs/abl/passes.json
 
@@ -228,6 +231,28 @@ def passes(args: argparse.Namespace) -> None:
                           "every": args.every, "cells": cells})
 
 
+def cells(args: argparse.Namespace) -> None:
+    """The cells where one agent of a report scores below another (PPO against its BC start),
+    over every records file both have (``<records>/<agent>/<track>_<grid|ftg>.csv``)."""
+    from f1tenth_h2h.evaluation.breakdown import breakdown, cells_below, read_records_csv
+
+    records = Path(args.records)
+    files = sorted((records / args.agent).glob("*.csv"))
+    pairs = [(f, records / args.baseline / f.name) for f in files if (records / args.baseline / f.name).is_file()]
+    if not pairs:
+        raise SystemExit(f"cells: no records file that both {records / args.agent} and {records / args.baseline} have")
+    for metric in ("safety_pct", "overtake_pct"):
+        below, total = [], 0
+        for mine, theirs in pairs:
+            ours, base = read_records_csv(mine), read_records_csv(theirs)
+            total += len(breakdown(ours)) - 1  # the cells, not the "all" row
+            below += [(mine.stem, r) for r in cells_below(ours, base, metric)]
+        print(f"{args.agent} below {args.baseline} in {metric}: {len(below)} of {total} cells")
+        for name, r in below:
+            print(f"  {name} {r['r_opp']} α {r['alpha_opp']:g}: {r[metric]:.1f} against {r['baseline_' + metric]:.1f}"
+                  f" ({r['episodes']} scenarios)")
+
+
 def interpolate(args: argparse.Namespace) -> None:
     """``(1 − w)·policy + w·start`` in weight space, saved as a checkpoint that records both."""
     from f1tenth_h2h.errors import PolicyError
@@ -328,10 +353,14 @@ def main() -> None:
     g.add_argument("--cells", nargs="+", default=["center:0.8", "left:0.8", "center:0.4"],
                    help="LINE:ALPHA cells of the grid")
     g.add_argument("--every", type=int, default=4, help="every Nth scenario of a cell (80 each)")
+    k = sub.add_parser("cells", help="the cells where one agent of a report is below another (PPO against BC)")
+    k.add_argument("records", help="a report's records/ folder (runs/<run>/report/records)")
+    k.add_argument("--agent", default="PPO", help="the agent's folder in it")
+    k.add_argument("--baseline", default="BC", help="the folder of the agent to compare with")
     args = p.parse_args()
     {"collect": collect, "dagger": dagger, "bc": bc, "ppo": ppo, "select": select,
      "interpolate": interpolate, "soup": soup, "eval": evaluate_row,
-     "passes": passes}[args.command](args)
+     "passes": passes, "cells": cells}[args.command](args)
 
 
 if __name__ == "__main__":

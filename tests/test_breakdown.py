@@ -45,3 +45,20 @@ def test_breakdown_report_reads_the_records_csvs(tmp_path):
     assert "## bc: austin_grid" in text
     # parsed back from strings: one alongside, one first-second collision, 1 of 3 safe
     assert "| center | 0.8 | 3 | 33.3 | 33.3 | 1 | 0 | 0 | 1 | 0 | 0 |" in text
+
+
+def test_cells_below_names_the_cells_a_policy_loses_against_its_baseline():
+    from f1tenth_h2h.evaluation.breakdown import cells_below
+
+    ppo = [_rec(outcome="overtake", gap=3.0), _rec(outcome="follow", gap=-2.0),  # center 0.8: 100 % safe, 50 % passes
+           _rec(gap=0.1, r_opp="left", alpha=0.4), _rec(outcome="overtake", gap=3.0, r_opp="left", alpha=0.4),
+           _rec(outcome="overtake", gap=3.0, r_opp="right", alpha=0.6)]  # a cell the baseline lacks
+    bc = [_rec(outcome="overtake", gap=3.0), _rec(outcome="overtake", gap=3.0),  # center 0.8: 100 / 100
+          _rec(outcome="overtake", gap=3.0, r_opp="left", alpha=0.4), _rec(outcome="follow", r_opp="left", alpha=0.4)]
+    safety = cells_below(ppo, bc)
+    assert [(r["r_opp"], r["alpha_opp"]) for r in safety] == [("left", 0.4)]
+    assert safety[0]["safety_pct"] == 50.0 and safety[0]["baseline_safety_pct"] == 100.0
+    assert safety[0]["difference"] == -50.0 and safety[0]["episodes"] == 2
+    passes = cells_below(ppo, bc, "overtake_pct")
+    assert [(r["r_opp"], r["alpha_opp"], r["difference"]) for r in passes] == [("center", 0.8, -50.0)]
+    assert cells_below(bc, bc) == [] and cells_below(bc, bc, "overtake_pct") == []

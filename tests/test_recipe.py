@@ -219,3 +219,24 @@ def test_ablation_soup_writes_the_mean_policy_and_names_bad_input(tmp_path):
     lstm = save_policy(tmp_path / "lstm.ckpt", End2RaceNet(variant_config("lstm")))
     bad = subprocess.run(cmd[:4] + [str(paths[0]), str(lstm)], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert bad.returncode != 0 and "soup:" in bad.stderr and "architectures" in bad.stderr
+
+
+def test_ablation_cells_compares_two_agents_of_a_report(tmp_path):
+    """`ablation_study.py cells` counts and names the cells where one agent of a report is below another."""
+    from f1tenth_h2h.evaluation.metrics import write_csv
+
+    def rec(outcome, r_opp="center", alpha=0.8):
+        return {"outcome": outcome, "collision_kind": "car" if outcome == "collision" else "", "gap": 0.0,
+                "time": 3.0, "r_opp": r_opp, "alpha_opp": alpha}
+
+    records = tmp_path / "records"
+    write_csv([rec("overtake"), rec("collision"), rec("overtake", "left")], records / "PPO" / "Austin_grid.csv")
+    write_csv([rec("overtake"), rec("overtake"), rec("follow", "left")], records / "BC" / "Austin_grid.csv")
+    cmd = [sys.executable, str(ROOT / "recipes" / "ablation_study.py"), "cells", str(records)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "PPO below BC in safety_pct: 1 of 2 cells" in done.stdout
+    assert "Austin_grid center α 0.8: 50.0 against 100.0 (2 scenarios)" in done.stdout
+    assert "PPO below BC in overtake_pct: 1 of 2 cells" in done.stdout
+    bad = subprocess.run(cmd + ["--baseline", "Expert"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert bad.returncode != 0 and "cells: no records file" in bad.stderr

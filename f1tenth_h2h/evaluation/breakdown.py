@@ -98,6 +98,25 @@ def read_records_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
         return [dict(r) for r in csv.DictReader(f)]
 
 
+def cells_below(records: Iterable[dict[str, Any]], baseline: Iterable[dict[str, Any]],
+                metric: str = "safety_pct") -> list[dict[str, Any]]:
+    """The `breakdown` cells where ``records`` score below ``baseline`` on ``metric``.
+
+    The issue's guard "never worse than its own BC start on any cell": each row has the cell
+    (``r_opp``, ``alpha_opp``), both scores and their difference; cells only one side has
+    are skipped, and so is the ``all`` row.
+    """
+    base = {(r["r_opp"], r["alpha_opp"]): r for r in breakdown(baseline)}
+    rows = []
+    for r in breakdown(records):
+        b = base.get((r["r_opp"], r["alpha_opp"]))
+        if r["r_opp"] == "all" or b is None or not r[metric] < b[metric]:
+            continue
+        rows.append({"r_opp": r["r_opp"], "alpha_opp": r["alpha_opp"], "episodes": r["episodes"],
+                     metric: r[metric], f"baseline_{metric}": b[metric], "difference": r[metric] - b[metric]})
+    return rows
+
+
 def write_breakdown_report(records_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     """``breakdown.md``: one `breakdown_markdown` table per agent and head-to-head cell.
 
